@@ -1,0 +1,268 @@
+"""sensor_msgs/Image and CompressedImage <-> numpy, without cv_bridge.
+
+Works on any message-shaped object (rclpy messages, rosbags messages, test doubles) that
+has the fields of ``sensor_msgs/Image`` (height, width, encoding, is_bigendian, step,
+data) or ``sensor_msgs/CompressedImage`` (format, data). Only ``numpy_to_image`` builds a
+real rclpy message, and it imports ``sensor_msgs`` lazily.
+
+Every malformed input raises :class:`ImageFormatError`, whose message names the field.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+class ImageFormatError(ValueError):
+    """A frame cannot be decoded; the message names the offending field."""
+
+
+@dataclass(frozen=True)
+class Encoding:
+    name: str
+    dtype: np.dtype
+    channels: int
+    # bytes per pixel in the packed row (yuv422 packs 2 bytes per pixel)
+    bytes_per_pixel: int
+
+
+_ENCODINGS = {
+    e.name: e
+    for e in [
+        Encoding("mono8", np.dtype(np.uint8), 1, 1),
+        Encoding("8UC1", np.dtype(np.uint8), 1, 1),
+        Encoding("mono16", np.dtype(np.uint16), 1, 2),
+        Encoding("16UC1", np.dtype(np.uint16), 1, 2),
+        Encoding("32FC1", np.dtype(np.float32), 1, 4),
+        Encoding("rgb8", np.dtype(np.uint8), 3, 3),
+        Encoding("bgr8", np.dtype(np.uint8), 3, 3),
+        Encoding("8UC3", np.dtype(np.uint8), 3, 3),
+        Encoding("rgba8", np.dtype(np.uint8), 4, 4),
+        Encoding("bgra8", np.dtype(np.uint8), 4, 4),
+        # packed 4:2:2, 2 bytes per pixel: UYVY ("yuv422", ROS' name) and YUYV
+        Encoding("yuv422", np.dtype(np.uint8), 2, 2),
+        Encoding("yuv422_yuy2", np.dtype(np.uint8), 2, 2),
+    ]
+}
+
+SUPPORTED_ENCODINGS = tuple(_ENCODINGS)
+MAX_SIDE = 16384          # larger images are rejected as absurd
+MAX_BYTES = 512 * 2**20   # 512 MiB per frame
+_SYS_BIG = sys.byteorder == "big"
+
+
+def encoding_info(encoding: str) -> Encoding:
+    try:
+        return _ENCODINGS[encoding]
+    except KeyError:
+        raise ImageFormatError(
+            f"encoding: unsupported {encoding!r}; supported: {', '.join(SUPPORTED_ENCODINGS)}"
+        ) from None
+
+
+def _buffer(data) -> np.ndarray:
+    """The message's data as a flat uint8 array, without copying where possible."""
+    if isinstance(data, np.ndarray):
+        return data.reshape(-1).view(np.uint8) if data.dtype != np.uint8 else data.reshape(-1)
+    try:
+        return np.frombuffer(data, dtype=np.uint8)
+    except TypeError:
+        # a list of ints (some test doubles); this copies
+        try:
+            return np.asarray(data, dtype=np.uint8).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise ImageFormatError(f"data: not a byte buffer ({type(data).__name__})") from exc
+
+
+def check_image(msg) -> Encoding:
+    """Validate the geometry fields of an Image message; return its encoding."""
+    try:
+        h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise ImageFormatError(f"height/width/step: missing or not integers ({exc})") from exc
+    enc = encoding_info(getattr(msg, "encoding", ""))
+    if h <= 0 or w <= 0:
+        raise ImageFormatError(f"height/width: zero size ({w}x{h})")
+    if h > MAX_SIDE or w > MAX_SIDE:
+        raise ImageFormatError(f"height/width: absurd size {w}x{h} (max side {MAX_SIDE})")
+    if enc.name.startswith("yuv422") and w % 2:
+        raise ImageFormatError(f"width: {w} is odd, which {enc.name} cannot pack")
+    row = w * enc.bytes_per_pixel
+    if step < row:
+        raise ImageFormatError(
+            f"step: {step} is less than width*bytes_per_pixel = {w}*{enc.bytes_per_pixel} = {row}"
+        )
+    if h * step > MAX_BYTES:
+        raise ImageFormatError(f"height*step: {h * step} bytes exceeds {MAX_BYTES}")
+    n = len(msg.data)
+    if n != h * step:
+        what = "shorter" if n < h * step else "longer"
+        raise ImageFormatError(f"data: {n} bytes is {what} than height*step = {h}*{step} = {h * step}")
+    return enc
+
+
+def image_to_numpy(msg) -> np.ndarray:
+    """Decode an Image to an array (H, W) or (H, W, C) in the encoding's native layout.
+
+    Row padding (``step``) is removed and big-endian data is brought to the native byte
+    order. The result may be a read-only view of the message buffer; copy it to modify.
+    yuv422 encodings come back as (H, W, 2) uint8 packed pairs.
+    """
+    enc = check_image(msg)
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    buf = _buffer(msg.data)
+    rows = buf.reshape(h, step)[:, : w * enc.bytes_per_pixel]
+    if enc.dtype.itemsize > 1:
+        big = bool(msg.is_bigendian)
+        dt = enc.dtype.newbyteorder(">" if big else "<")
+        if not rows.flags.c_contiguous or (rows.ctypes.data % enc.dtype.itemsize):
+            rows = np.ascontiguousarray(rows)
+        arr = rows.view(dt)
+        if big != _SYS_BIG:
+            arr = arr.astype(enc.dtype)
+    else:
+        arr = rows
+    if enc.channels == 1:
+        return arr.reshape(h, w)
+    return arr.reshape(h, w, enc.channels)
+
+
+def numpy_to_image(array: np.ndarray, encoding: str, header=None, msg=None):
+    """Build a ``sensor_msgs/Image`` (tightly packed, native byte order).
+
+    ``msg`` may be an existing message object to fill (any Image-shaped object); by default
+    a new rclpy ``sensor_msgs.msg.Image`` is created. ``msg.data`` is set from
+    ``array.tobytes()``: assigning a list or array would copy element by element.
+    """
+    enc = encoding_info(encoding)
+    a = np.asarray(array)
+    want_ndim = 2 if enc.channels == 1 else 3
+    if a.ndim != want_ndim or (want_ndim == 3 and a.shape[2] != enc.channels):
+        raise ImageFormatError(
+            f"encoding: {encoding} needs shape (H, W{', %d' % enc.channels if want_ndim == 3 else ''})"
+            f", got {a.shape}"
+        )
+    if a.dtype != enc.dtype:
+        raise ImageFormatError(f"encoding: {encoding} needs dtype {enc.dtype}, got {a.dtype}")
+    if msg is None:
+        from sensor_msgs.msg import Image
+
+        msg = Image()
+    if header is not None:
+        msg.header = header
+    msg.height, msg.width = int(a.shape[0]), int(a.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = _SYS_BIG
+    msg.step = int(a.shape[1] * enc.bytes_per_pixel)
+    msg.data = np.ascontiguousarray(a).tobytes()
+    return msg
+
+
+def to_bgr(msg) -> np.ndarray:
+    """Decode an Image into a BGR uint8 array (for drawing and video)."""
+    arr = image_to_numpy(msg)
+    e = msg.encoding
+    if e in ("bgr8", "8UC3"):
+        return arr
+    if e == "rgb8":
+        return cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)
+    if e == "bgra8":
+        return cv2.cvtColor(arr, cv2.COLOR_BGRA2BGR)
+    if e == "rgba8":
+        return cv2.cvtColor(arr, cv2.COLOR_RGBA2BGR)
+    if e == "yuv422":
+        return cv2.cvtColor(np.ascontiguousarray(arr), cv2.COLOR_YUV2BGR_UYVY)
+    if e == "yuv422_yuy2":
+        return cv2.cvtColor(np.ascontiguousarray(arr), cv2.COLOR_YUV2BGR_YUY2)
+    return cv2.cvtColor(_gray8(arr, e), cv2.COLOR_GRAY2BGR)
+
+
+def _gray8(arr: np.ndarray, encoding: str) -> np.ndarray:
+    if arr.dtype == np.uint8:
+        return arr
+    if arr.dtype == np.uint16:
+        return (arr >> 8).astype(np.uint8)
+    # 32FC1: values in [0, 1] are intensities; anything else is scaled by its own range
+    f = np.nan_to_num(arr.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    hi = float(f.max()) if f.size else 1.0
+    scale = 255.0 if hi <= 1.0 else 255.0 / max(hi, 1e-12)
+    return np.clip(f * scale, 0, 255).astype(np.uint8)
+
+
+def to_luminance(msg) -> np.ndarray:
+    """The frame's luminance as a 2-D array: uint8 for 8-bit encodings, else float32.
+
+    This is the detector's hot path: mono8 is a view of the buffer, colour goes through
+    one ``cv2.cvtColor``, and packed YUV takes its Y bytes without any conversion.
+    16-bit images return float32 in 0-255 (full 16-bit range kept as fractions), 32FC1
+    returns float32 with non-finite values set to 0.
+    """
+    arr = image_to_numpy(msg)
+    e = msg.encoding
+    if e in ("mono8", "8UC1"):
+        return arr
+    if e in ("bgr8", "8UC3"):
+        return cv2.cvtColor(arr, cv2.COLOR_BGR2GRAY)
+    if e == "rgb8":
+        return cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY)
+    if e == "bgra8":
+        return cv2.cvtColor(arr, cv2.COLOR_BGRA2GRAY)
+    if e == "rgba8":
+        return cv2.cvtColor(arr, cv2.COLOR_RGBA2GRAY)
+    if e == "yuv422":        # U Y V Y: luma at odd bytes
+        return arr[:, :, 1]
+    if e == "yuv422_yuy2":   # Y U Y V: luma at even bytes
+        return arr[:, :, 0]
+    if e in ("mono16", "16UC1"):
+        return arr.astype(np.float32) * np.float32(255.0 / 65535.0)
+    f = arr.astype(np.float32)
+    return np.nan_to_num(f, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+_COMPRESSED_OK = ("jpeg", "jpg", "png")
+
+
+def _compressed_buffer(msg) -> np.ndarray:
+    fmt = str(getattr(msg, "format", "")).lower()
+    if not any(k in fmt for k in _COMPRESSED_OK):
+        raise ImageFormatError(f"format: unsupported compressed format {msg.format!r}"
+                               " (jpeg or png)")
+    buf = _buffer(msg.data)
+    if buf.size == 0:
+        raise ImageFormatError("data: empty compressed image")
+    return buf
+
+
+def compressed_to_numpy(msg, grayscale: bool = False) -> np.ndarray:
+    """Decode a ``sensor_msgs/CompressedImage`` (jpeg/png) to BGR (or gray) uint8."""
+    buf = _compressed_buffer(msg)
+    flag = cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR
+    img = cv2.imdecode(buf, flag)
+    if img is None:
+        raise ImageFormatError(f"data: {buf.size} bytes do not decode as {msg.format!r}")
+    return img
+
+
+def compressed_luminance(msg) -> np.ndarray:
+    """Luminance of a compressed frame (decoded straight to gray, the fast path)."""
+    return compressed_to_numpy(msg, grayscale=True)
+
+
+def encode_compressed(bgr: np.ndarray, fmt: str = "jpeg", quality: int = 80) -> bytes:
+    ext = ".png" if fmt == "png" else ".jpg"
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
+    ok, enc = cv2.imencode(ext, bgr, params)
+    if not ok:
+        raise ImageFormatError(f"format: OpenCV could not encode {fmt}")
+    return enc.tobytes()
+
+
+def luminance_of(msg) -> np.ndarray:
+    """Luminance of either message type (dispatch on the presence of ``format``)."""
+    if hasattr(msg, "format") and not hasattr(msg, "encoding"):
+        return compressed_luminance(msg)
+    return to_luminance(msg)

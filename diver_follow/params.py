@@ -1,0 +1,316 @@
+"""Parameter tables: one place per node for name, default, meaning, unit and range.
+
+The pure part of this module (``ParamSpec``, ``build_config``, ``validate_value``) is
+ROS-free so that the algorithm modules can declare their own tables and be tested
+without rclpy. ``declare_table`` / ``ParamBinding`` turn a table into rclpy parameter
+declarations with descriptors, an immutable config, and one on-set callback that
+validates type, range and cross-field rules and swaps the config atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Sequence
+
+
+class ParamError(ValueError):
+    """A parameter value was rejected; the message names the key and the reason."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One row of a parameter table.
+
+    ``name`` is the config field name (and the ROS parameter name). ``default`` fixes the
+    type: bool, int, float, str, or a list of floats/ints/strs. ``lo``/``hi`` bound numbers
+    (inclusive) and the elements of numeric lists; ``choices`` restricts strings;
+    ``length`` fixes a list's length (``None``: any length, ``-N``: a multiple of N).
+    """
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] | None = None
+    length: int | None = None
+    read_only: bool = False
+
+    @property
+    def kind(self) -> type:
+        d = self.default
+        if isinstance(d, bool):
+            return bool
+        if isinstance(d, int):
+            return int
+        if isinstance(d, float):
+            return float
+        if isinstance(d, str):
+            return str
+        if isinstance(d, (list, tuple)):
+            return list
+        raise TypeError(f"{self.name}: unsupported default type {type(d).__name__}")
+
+    @property
+    def element_kind(self) -> type | None:
+        if self.kind is not list:
+            return None
+        if not self.default:
+            return float
+        e = self.default[0]
+        return bool if isinstance(e, bool) else type(e)
+
+    def describe(self) -> str:
+        """Human text used in descriptors, YAML comments and error messages."""
+        parts = [self.description]
+        if self.unit:
+            parts.append(f"unit: {self.unit}")
+        if self.lo is not None or self.hi is not None:
+            parts.append(f"range: [{_fmt(self.lo)}, {_fmt(self.hi)}]")
+        if self.choices:
+            parts.append("one of: " + ", ".join(self.choices))
+        parts.append(f"default: {self.default!r}")
+        return "; ".join(parts)
+
+
+def _fmt(v: float | None) -> str:
+    return "-inf" if v is None else f"{v:g}"
+
+
+def validate_value(spec: ParamSpec, value: Any) -> Any:
+    """Return ``value`` coerced to the spec's type, or raise ParamError with the reason."""
+    kind = spec.kind
+    name = spec.name
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ParamError(f"{name}: expected a bool, got {type(value).__name__} {value!r}")
+        return value
+    if kind is float:
+        # An int is accepted for a float (YAML `kp: 1`), a bool is not.
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+        value = float(value)
+        _check_number(spec, value)
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParamError(f"{name}: expected an integer, got {type(value).__name__} {value!r}")
+        _check_number(spec, value)
+        return int(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ParamError(f"{name}: expected a string, got {type(value).__name__} {value!r}")
+        if spec.choices and value not in spec.choices:
+            raise ParamError(f"{name}: {value!r} is not one of {', '.join(spec.choices)}")
+        return value
+    # list
+    if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+        raise ParamError(f"{name}: expected a list, got {type(value).__name__} {value!r}")
+    items = list(value)
+    ek = spec.element_kind
+    out = []
+    for i, item in enumerate(items):
+        if ek is float:
+            if isinstance(item, bool) or not isinstance(item, (int, float)):
+                raise ParamError(f"{name}[{i}]: expected a number, got {item!r}")
+            item = float(item)
+            _check_number(spec, item, f"{name}[{i}]")
+        elif ek is int:
+            if isinstance(item, bool) or not isinstance(item, int):
+                raise ParamError(f"{name}[{i}]: expected an integer, got {item!r}")
+            _check_number(spec, item, f"{name}[{i}]")
+        elif ek is str and not isinstance(item, str):
+            raise ParamError(f"{name}[{i}]: expected a string, got {item!r}")
+        out.append(item)
+    if spec.length is not None:
+        n = spec.length
+        if n >= 0 and len(out) != n:
+            raise ParamError(f"{name}: expected {n} values, got {len(out)}")
+        if n < 0 and len(out) % (-n) != 0:
+            raise ParamError(f"{name}: expected a multiple of {-n} values, got {len(out)}")
+    return tuple(out)
+
+
+def _check_number(spec: ParamSpec, value: float, label: str | None = None) -> None:
+    label = label or spec.name
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ParamError(f"{label}: must be finite, got {value!r}")
+    if spec.lo is not None and value < spec.lo:
+        raise ParamError(f"{label}: {value!r} is below the minimum {spec.lo:g} ({spec.unit})"
+                         if spec.unit else f"{label}: {value!r} is below the minimum {spec.lo:g}")
+    if spec.hi is not None and value > spec.hi:
+        raise ParamError(f"{label}: {value!r} is above the maximum {spec.hi:g} ({spec.unit})"
+                         if spec.unit else f"{label}: {value!r} is above the maximum {spec.hi:g}")
+
+
+def build_config(cls: type, specs: Sequence[ParamSpec], values: dict[str, Any] | None = None,
+                 check: Callable[[Any], None] | None = None) -> Any:
+    """Validate ``values`` (missing keys take defaults) and build the frozen ``cls``.
+
+    Unknown keys raise ParamError. ``check`` (or ``cls.check`` if it exists) runs the
+    cross-field rules on the built config and raises ParamError (or ValueError) with the
+    reason.
+    """
+    values = dict(values or {})
+    by_name = {s.name: s for s in specs}
+    unknown = sorted(set(values) - set(by_name))
+    if unknown:
+        raise ParamError(f"unknown parameter(s): {', '.join(unknown)}")
+    kwargs = {}
+    for spec in specs:
+        raw = values.get(spec.name, spec.default)
+        kwargs[spec.name] = validate_value(spec, raw)
+    field_names = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {k: v for k, v in kwargs.items() if k in field_names}
+    cfg = cls(**kwargs)
+    rule = check or getattr(cfg, "check", None)
+    if rule is not None:
+        try:
+            rule(cfg) if check is not None else rule()
+        except ParamError:
+            raise
+        except ValueError as exc:
+            raise ParamError(str(exc)) from exc
+    return cfg
+
+
+def defaults(specs: Sequence[ParamSpec]) -> dict[str, Any]:
+    return {s.name: s.default for s in specs}
+
+
+# ---------------------------------------------------------------------------------------
+# rclpy side: descriptors, declaration from YAML overrides, one validating on-set callback
+# ---------------------------------------------------------------------------------------
+
+def descriptor_for(spec: ParamSpec):
+    """A ParameterDescriptor carrying type, description (with unit, range, default), range."""
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                    ParameterType)
+
+    kinds = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+    lists = {float: ParameterType.PARAMETER_DOUBLE_ARRAY,
+             int: ParameterType.PARAMETER_INTEGER_ARRAY,
+             str: ParameterType.PARAMETER_STRING_ARRAY,
+             bool: ParameterType.PARAMETER_BOOL_ARRAY}
+    kind = spec.kind
+    # dynamic_typing: our own validator checks types, so that a wrong type is refused with
+    # a reason naming the key, and an integer is accepted for a float (`kp: 1` in YAML).
+    d = ParameterDescriptor(name=spec.name, description=spec.describe(),
+                            read_only=spec.read_only, dynamic_typing=True)
+    d.type = lists[spec.element_kind] if kind is list else kinds[kind]
+    if spec.choices:
+        d.additional_constraints = "one of: " + ", ".join(spec.choices)
+    if kind in (int, float) and spec.lo is not None and spec.hi is not None:
+        if kind is float:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
+        else:
+            d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi),
+                                            step=1)]
+    return d
+
+
+def _ros_value(spec: ParamSpec, value: Any) -> Any:
+    return list(value) if spec.kind is list else value
+
+
+class ParamBinding:
+    """Declares a table on a node, holds the current immutable config, validates updates.
+
+    ``config`` is replaced atomically (one attribute assignment) after a change passes
+    every rule; ``on_change(new_config, changed_names)`` is then called. A rejected change
+    returns ``SetParametersResult(successful=False, reason=...)`` naming the key and why,
+    which is what ``ros2 param set`` prints.
+
+    Start-up values come from the node's parameter overrides (YAML / command line); each is
+    validated by our own rules first, so a wrongly typed YAML value fails start-up with an
+    error naming the key (and an int for a float is accepted as YAML writers expect).
+    """
+
+    def __init__(self, node, specs: Sequence[ParamSpec], cls: type,
+                 on_change: Callable[[Any, set], None] | None = None):
+        self.node = node
+        self.specs = list(specs)
+        self.by_name = {s.name: s for s in self.specs}
+        self.cls = cls
+        self.on_change = on_change
+        overrides = getattr(node, "_parameter_overrides", {}) or {}
+        start: dict[str, Any] = {}
+        for spec in self.specs:
+            if spec.name in overrides:
+                raw = overrides[spec.name].value
+                try:
+                    start[spec.name] = validate_value(spec, raw)
+                except ParamError as exc:
+                    raise ParamError(f"{node.get_name()}.{exc} (from the parameter file or "
+                                     f"command line)") from None
+        self.config = build_config(cls, self.specs, start)
+        for spec in self.specs:
+            value = getattr(self.config, spec.name, start.get(spec.name, spec.default))
+            node.declare_parameter(spec.name, _ros_value(spec, value), descriptor_for(spec),
+                                   ignore_override=True)
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def values(self) -> dict[str, Any]:
+        return {s.name: getattr(self.config, s.name) for s in self.specs
+                if hasattr(self.config, s.name)}
+
+    def _on_set(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        current = self.values()
+        changed = set()
+        for p in params:
+            spec = self.by_name.get(p.name)
+            if spec is None:
+                continue  # e.g. use_sim_time: not ours
+            if spec.read_only:
+                return SetParametersResult(successful=False,
+                                           reason=f"{p.name}: read-only, set it at start-up")
+            try:
+                current[p.name] = validate_value(spec, p.value)
+            except ParamError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            changed.add(p.name)
+        if not changed:
+            return SetParametersResult(successful=True)
+        try:
+            new = build_config(self.cls, self.specs, current)
+        except ParamError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        old, self.config = self.config, new
+        if self.on_change is not None:
+            try:
+                self.on_change(new, changed)
+            except (ValueError, ParamError) as exc:  # the core refused it: roll back, say why
+                self.config = old
+                return SetParametersResult(successful=False, reason=f"rejected: {exc}")
+        self.node.get_logger().info(
+            "parameters updated: " + ", ".join(f"{n}={current[n]!r}" for n in sorted(changed)))
+        return SetParametersResult(successful=True)
+
+
+def yaml_block(node_name: str, specs: Sequence[ParamSpec]) -> str:
+    """The YAML text for one node of config/diver_follow.yaml (a comment on every key)."""
+    lines = [f"{node_name}:", "  ros__parameters:"]
+    for s in specs:
+        lines.append(f"    # {s.describe()}")
+        lines.append(f"    {s.name}: {_yaml_scalar(s.default)}")
+    return "\n".join(lines) + "\n"
+
+
+def _yaml_scalar(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        r = repr(v)
+        return r if ("." in r or "e" in r or "inf" in r or "nan" in r) else r + ".0"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return '"' + v.replace('"', '\\"') + '"'
+    return "[" + ", ".join(_yaml_scalar(x) for x in v) + "]"

@@ -1,0 +1,157 @@
+"""Image conversion: every encoding round-trips, padding and endianness honoured,
+and every malformed case raises ImageFormatError naming the field."""
+
+import sys
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from diver_follow import image as im
+
+RNG = np.random.default_rng(7)
+H, W = 6, 10
+
+
+def sample(encoding):
+    e = im.encoding_info(encoding)
+    shape = (H, W) if e.channels == 1 else (H, W, e.channels)
+    if e.dtype == np.float32:
+        return RNG.random(shape, dtype=np.float32)
+    info = np.iinfo(e.dtype)
+    return RNG.integers(0, info.max, size=shape, dtype=e.dtype)
+
+
+def blank():
+    return SimpleNamespace(header=None, height=0, width=0, encoding="", is_bigendian=0,
+                           step=0, data=b"")
+
+
+def padded(arr, encoding, pad=6, big=False):
+    """An Image-shaped message with `pad` junk bytes per row, in either byte order."""
+    e = im.encoding_info(encoding)
+    a = arr.astype(arr.dtype.newbyteorder(">" if big else "<"))
+    rows = a.reshape(H, -1).view(np.uint8)
+    junk = np.full((H, pad), 0xAB, np.uint8)
+    data = np.hstack([rows, junk]).tobytes()
+    return SimpleNamespace(height=H, width=W, encoding=encoding, is_bigendian=int(big),
+                           step=W * e.bytes_per_pixel + pad, data=data)
+
+
+@pytest.mark.parametrize("encoding", im.SUPPORTED_ENCODINGS)
+def test_round_trip_every_encoding(encoding):
+    arr = sample(encoding)
+    msg = im.numpy_to_image(arr, encoding, msg=blank())
+    assert isinstance(msg.data, bytes)
+    assert msg.step == W * im.encoding_info(encoding).bytes_per_pixel
+    back = im.image_to_numpy(msg)
+    assert back.dtype == arr.dtype and back.shape == arr.shape
+    np.testing.assert_array_equal(back, arr)
+
+
+@pytest.mark.parametrize("encoding", im.SUPPORTED_ENCODINGS)
+@pytest.mark.parametrize("big", [False, True])
+def test_padded_rows_and_byte_order(encoding, big):
+    arr = sample(encoding)
+    back = im.image_to_numpy(padded(arr, encoding, big=big))
+    np.testing.assert_array_equal(back, arr)
+    assert back.dtype.isnative or back.dtype.itemsize == 1
+
+
+def test_big_endian_mono16_values():
+    arr = np.array([[0x0102, 0xFF00]], np.uint16)
+    msg = SimpleNamespace(height=1, width=2, encoding="mono16", is_bigendian=1, step=4,
+                          data=bytes([0x01, 0x02, 0xFF, 0x00]))
+    np.testing.assert_array_equal(im.image_to_numpy(msg), arr)
+    msg.is_bigendian = 0
+    np.testing.assert_array_equal(im.image_to_numpy(msg), arr.byteswap())
+
+
+def test_luminance_matches_opencv():
+    bgr = sample("bgr8")
+    want = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    for enc, arr in [("bgr8", bgr), ("rgb8", bgr[:, :, ::-1].copy()),
+                     ("bgra8", cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)),
+                     ("rgba8", cv2.cvtColor(bgr, cv2.COLOR_BGR2RGBA))]:
+        lum = im.to_luminance(padded(arr, enc))
+        np.testing.assert_array_equal(lum, want)
+    mono = sample("mono8")
+    np.testing.assert_array_equal(im.to_luminance(im.numpy_to_image(mono, "mono8", msg=blank())),
+                                  mono)
+
+
+def test_yuv_luminance_is_the_y_bytes():
+    y = RNG.integers(0, 255, (H, W), dtype=np.uint8)
+    uv = RNG.integers(0, 255, (H, W), dtype=np.uint8)
+    uyvy = np.stack([uv, y], axis=2)
+    yuyv = np.stack([y, uv], axis=2)
+    np.testing.assert_array_equal(im.to_luminance(padded(uyvy, "yuv422")), y)
+    np.testing.assert_array_equal(im.to_luminance(padded(yuyv, "yuv422_yuy2")), y)
+    assert im.to_bgr(padded(uyvy, "yuv422")).shape == (H, W, 3)
+
+
+def test_sixteen_bit_and_float_luminance():
+    m16 = np.array([[0, 65535]], np.uint16)
+    msg = im.numpy_to_image(m16, "16UC1", msg=blank())
+    np.testing.assert_allclose(im.to_luminance(msg), [[0.0, 255.0]], atol=1e-3)
+    f = np.array([[np.nan, 0.5]], np.float32)
+    out = im.to_luminance(im.numpy_to_image(f, "32FC1", msg=blank()))
+    assert np.all(np.isfinite(out)) and out[0, 1] == 0.5
+
+
+def test_compressed_round_trip_and_gray_path():
+    bgr = np.zeros((48, 64, 3), np.uint8)
+    cv2.rectangle(bgr, (10, 10), (40, 30), (200, 100, 50), -1)
+    for fmt in ("jpeg", "png"):
+        msg = SimpleNamespace(format=fmt, data=im.encode_compressed(bgr, fmt, 95))
+        out = im.compressed_to_numpy(msg)
+        assert out.shape == bgr.shape
+        assert np.abs(out.astype(int) - bgr).mean() < 3
+        gray = im.luminance_of(msg)
+        assert gray.shape == (48, 64)
+
+
+@pytest.mark.parametrize("field,change,needle", [
+    ("encoding", {"encoding": "bayer_lol8"}, "encoding"),
+    ("data short", {"data": b"\0" * 10}, "data"),
+    ("data long", {"data": b"\0" * (H * W * 3 + 1)}, "data"),
+    ("step small", {"step": W * 3 - 1}, "step"),
+    ("zero", {"width": 0}, "zero size"),
+    ("absurd", {"height": 10**6}, "absurd"),
+    ("odd yuv", {"encoding": "yuv422", "width": 5, "step": 10, "data": b"\0" * (H * 10)},
+     "odd"),
+    ("not int", {"height": "six"}, "height"),
+])
+def test_malformed_images_name_the_field(field, change, needle):
+    msg = SimpleNamespace(height=H, width=W, encoding="bgr8", is_bigendian=0, step=W * 3,
+                          data=b"\0" * (H * W * 3))
+    for k, v in change.items():
+        setattr(msg, k, v)
+    with pytest.raises(im.ImageFormatError, match=needle):
+        im.to_luminance(msg)
+
+
+def test_malformed_compressed():
+    with pytest.raises(im.ImageFormatError, match="format"):
+        im.compressed_to_numpy(SimpleNamespace(format="webp", data=b"x"))
+    with pytest.raises(im.ImageFormatError, match="empty"):
+        im.compressed_to_numpy(SimpleNamespace(format="jpeg", data=b""))
+    with pytest.raises(im.ImageFormatError, match="do not decode"):
+        im.compressed_to_numpy(SimpleNamespace(format="jpeg", data=b"notajpeg" * 10))
+
+
+def test_numpy_to_image_rejects_wrong_shape_or_dtype():
+    with pytest.raises(im.ImageFormatError, match="shape"):
+        im.numpy_to_image(np.zeros((4, 4), np.uint8), "bgr8", msg=blank())
+    with pytest.raises(im.ImageFormatError, match="dtype"):
+        im.numpy_to_image(np.zeros((4, 4), np.float64), "mono8", msg=blank())
+
+
+def test_real_rclpy_message_round_trip():
+    sensor_msgs = pytest.importorskip("sensor_msgs.msg")
+    arr = sample("bgr8")
+    msg = im.numpy_to_image(arr, "bgr8")
+    assert isinstance(msg, sensor_msgs.Image)
+    assert msg.is_bigendian == (sys.byteorder == "big")
+    np.testing.assert_array_equal(im.image_to_numpy(msg), arr)

@@ -1,0 +1,145 @@
+"""Parameter tables: validation rules (pure) and the binding on a real rclpy node."""
+
+from dataclasses import dataclass
+
+import pytest
+
+from diver_follow.params import (ParamBinding, ParamError, ParamSpec, build_config,
+                                 validate_value, yaml_block)
+
+SPECS = [
+    ParamSpec("kp", 1.0, "proportional gain", "1/px", 0.0, 10.0),
+    ParamSpec("u_min", -1.0, "lower output clamp", "", -1.0, 1.0),
+    ParamSpec("u_max", 1.0, "upper output clamp", "", -1.0, 1.0),
+    ParamSpec("depth", 2, "queue depth", "frames", 1, 50),
+    ParamSpec("mode", "ratio", "scoring mode", choices=("ratio", "bhattacharyya")),
+    ParamSpec("enabled", False, "enable at start"),
+    ParamSpec("band", [1.0, 2.0], "kick band", "Hz", 0.05, 20.0, length=2),
+    ParamSpec("frame", "cam", "frame id", read_only=True),
+]
+
+
+@dataclass(frozen=True)
+class Cfg:
+    kp: float
+    u_min: float
+    u_max: float
+    depth: int
+    mode: str
+    enabled: bool
+    band: tuple
+    frame: str
+
+    def check(self):
+        if not self.u_min < self.u_max:
+            raise ValueError(f"u_min ({self.u_min}) must be below u_max ({self.u_max})")
+
+
+def test_validate_value_types_and_ranges():
+    kp = SPECS[0]
+    assert validate_value(kp, 1) == 1.0 and isinstance(validate_value(kp, 1), float)
+    with pytest.raises(ParamError, match="kp: expected a number"):
+        validate_value(kp, "fast")
+    with pytest.raises(ParamError, match="kp: expected a number"):
+        validate_value(kp, True)
+    with pytest.raises(ParamError, match="above the maximum 10"):
+        validate_value(kp, 11.0)
+    with pytest.raises(ParamError, match="finite"):
+        validate_value(kp, float("nan"))
+    with pytest.raises(ParamError, match="depth: expected an integer"):
+        validate_value(SPECS[3], 2.5)
+    with pytest.raises(ParamError, match="not one of"):
+        validate_value(SPECS[4], "magic")
+    with pytest.raises(ParamError, match="expected 2 values"):
+        validate_value(SPECS[6], [1.0])
+    with pytest.raises(ParamError, match=r"band\[1\]: 99.0 is above"):
+        validate_value(SPECS[6], [1.0, 99.0])
+
+
+def test_build_config_cross_field_and_unknown():
+    cfg = build_config(Cfg, SPECS, {"kp": 2})
+    assert cfg.kp == 2.0 and cfg.band == (1.0, 2.0)
+    with pytest.raises(ParamError, match="u_min .* must be below u_max"):
+        build_config(Cfg, SPECS, {"u_min": 0.5, "u_max": 0.2})
+    with pytest.raises(ParamError, match="unknown parameter"):
+        build_config(Cfg, SPECS, {"kq": 1.0})
+
+
+def test_yaml_block_comments_every_key():
+    text = yaml_block("servo", SPECS)
+    lines = text.splitlines()
+    keys = [ln for ln in lines[2:] if not ln.strip().startswith("#")]
+    comments = [ln for ln in lines[2:] if ln.strip().startswith("#")]
+    assert len(keys) == len(SPECS) == len(comments)
+    assert "kp: 1.0" in text and "unit: 1/px" in text and "default: 1.0" in text
+
+
+def _node(ros_context, name="params_test", overrides=None):
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    ovr = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+    return Node(name, context=ros_context, parameter_overrides=ovr)
+
+
+def test_binding_live_update_and_rejection(ros_context):
+    from rclpy.parameter import Parameter
+
+    seen = []
+    node = _node(ros_context)
+    try:
+        b = ParamBinding(node, SPECS, Cfg, on_change=lambda cfg, names: seen.append(names))
+        assert b.config.kp == 1.0
+        # valid: takes effect at once, no restart
+        r = node.set_parameters([Parameter("kp", value=3.5)])[0]
+        assert r.successful and b.config.kp == 3.5 and seen == [{"kp"}]
+        # out of range: rejected with a reason, config unchanged
+        r = node.set_parameters([Parameter("kp", value=50.0)])[0]
+        assert not r.successful and "kp" in r.reason
+        assert b.config.kp == 3.5
+        # cross-field rule: both sides named in the reason
+        r = node.set_parameters_atomically([Parameter("u_min", value=0.9),
+                                            Parameter("u_max", value=0.1)])
+        assert not r.successful and "u_min" in r.reason and "u_max" in r.reason
+        assert b.config.u_min == -1.0 and node.get_parameter("u_min").value == -1.0
+        # read-only
+        r = node.set_parameters([Parameter("frame", value="x")])[0]
+        assert not r.successful
+        # wrong type
+        r = node.set_parameters([Parameter("mode", value=3)])[0]
+        assert not r.successful and "mode: expected a string" in r.reason
+        # an integer for a float is fine live too (`ros2 param set servo kp 2`)
+        r = node.set_parameters([Parameter("kp", value=2)])[0]
+        assert r.successful and b.config.kp == 2.0 and isinstance(b.config.kp, float)
+        assert node.get_parameter("kp").value == 2
+    finally:
+        node.destroy_node()
+
+
+def test_binding_reason_from_our_rules(ros_context):
+    from rclpy.parameter import Parameter
+
+    node = _node(ros_context, "reason_test")
+    try:
+        ParamBinding(node, SPECS, Cfg)
+        # one at a time: the second half of an inverted pair is refused by the rule
+        r = node.set_parameters([Parameter("u_max", value=-1.0)])[0]
+        assert not r.successful and "must be below u_max" in r.reason
+    finally:
+        node.destroy_node()
+
+
+def test_binding_start_up_overrides(ros_context):
+    node = _node(ros_context, "ovr_ok", {"kp": 2, "depth": 7})  # int for a float: accepted
+    try:
+        b = ParamBinding(node, SPECS, Cfg)
+        assert b.config.kp == 2.0 and b.config.depth == 7
+        assert node.get_parameter("kp").value == 2.0
+    finally:
+        node.destroy_node()
+    node = _node(ros_context, "ovr_bad", {"depth": "deep"})
+    try:
+        with pytest.raises(ParamError, match=r"ovr_bad\.depth: expected an integer"):
+            ParamBinding(node, SPECS, Cfg)
+    finally:
+        node.destroy_node()
