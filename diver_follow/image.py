@@ -101,7 +101,8 @@ def check_image(msg) -> Encoding:
     n = len(msg.data)
     if n != h * step:
         what = "shorter" if n < h * step else "longer"
-        raise ImageFormatError(f"data: {n} bytes is {what} than height*step = {h}*{step} = {h * step}")
+        raise ImageFormatError(
+            f"data: {n} bytes is {what} than height*step = {h}*{step} = {h * step}")
     return enc
 
 
@@ -142,10 +143,8 @@ def numpy_to_image(array: np.ndarray, encoding: str, header=None, msg=None):
     a = np.asarray(array)
     want_ndim = 2 if enc.channels == 1 else 3
     if a.ndim != want_ndim or (want_ndim == 3 and a.shape[2] != enc.channels):
-        raise ImageFormatError(
-            f"encoding: {encoding} needs shape (H, W{', %d' % enc.channels if want_ndim == 3 else ''})"
-            f", got {a.shape}"
-        )
+        want = "(H, W)" if want_ndim == 2 else f"(H, W, {enc.channels})"
+        raise ImageFormatError(f"encoding: {encoding} needs shape {want}, got {a.shape}")
     if a.dtype != enc.dtype:
         raise ImageFormatError(f"encoding: {encoding} needs dtype {enc.dtype}, got {a.dtype}")
     if msg is None:
