@@ -1,0 +1,306 @@
+"""``diver-follow``: the user's tool. Subcommands import what they need lazily, so
+``diver-follow --help`` is instant and the offline commands never start ROS."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _roi(text: str):
+    try:
+        x, y, w, h = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--roi wants x,y,w,h in pixels, got {text!r}")
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError("--roi width and height must be positive")
+    return x, y, w, h
+
+
+def _size(text: str):
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size wants WxH, got {text!r}")
+    return w, h
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="diver-follow", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("demo", help="the three nodes over DDS on the shipped bag (or --sim)")
+    s.add_argument("--bag", default=None, help="bag to replay (default: bags/pool)")
+    s.add_argument("--sim", action="store_true", help="closed-loop simulator instead of a bag")
+    s.add_argument("--out", default="out/demo", help="folder for the recording, video, plot")
+    s.add_argument("--duration", type=float, default=None, help="sim seconds (with --sim)")
+    s.add_argument("--rate", type=float, default=1.0, help="replay rate factor")
+
+    s = sub.add_parser("track", help="detector + tracker on a bag, video or image folder")
+    s.add_argument("source")
+    s.add_argument("--out", default=None, help="track CSV (default: <source name>.track.csv)")
+    s.add_argument("--params", default=None, help="parameter YAML (the nodes' format)")
+    s.add_argument("--fps", type=float, default=None, help="frame rate for video/images")
+    s.add_argument("--topic", default=None, help="camera topic in a bag (default: found)")
+    s.add_argument("--video", default=None, help="write annotated footage (.mp4)")
+    s.add_argument("--plot", default=None, help="write the track/spectra plot (.png)")
+    s.add_argument("--no-progress", action="store_true")
+
+    s = sub.add_parser("evaluate", help="score a track (CSV, or footage to track) against "
+                       "ground truth")
+    s.add_argument("source", help="a track CSV, or footage (bag/video/images) to track first")
+    s.add_argument("--gt", default=None, help="ground-truth CSV (generator or MOTChallenge); "
+                   "default: the bag's /ground_truth topic")
+    s.add_argument("--params", default=None)
+    s.add_argument("--fps", type=float, default=None)
+    s.add_argument("--image-size", type=_size, default=None, help="WxH (for a track CSV)")
+    s.add_argument("--json", action="store_true", help="print JSON")
+    s.add_argument("--plot", default=None, help="error-over-time plot (.png)")
+
+    s = sub.add_parser("results", help="evaluate every shipped bag and generated scene type "
+                       "(the README's results table)")
+    s.add_argument("--seconds", type=float, default=20.0, help="generated scene length")
+    s.add_argument("--json", action="store_true")
+
+    s = sub.add_parser("synth", help="generate SYNTHETIC dive footage with ground truth")
+    s.add_argument("--list", action="store_true", help="list scene types")
+    s.add_argument("--scene", default="pool_across")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--fps", type=float, default=10.0)
+    s.add_argument("--duration", type=float, default=None, help="seconds")
+    s.add_argument("--out", default=None, help="bag folder, .mp4, or image folder (with "
+                   "--images)")
+    s.add_argument("--images", action="store_true", help="write PNG frames to --out")
+    s.add_argument("--default-bags", default=None, metavar="DIR",
+                   help="regenerate the committed bags into DIR")
+
+    s = sub.add_parser("reference", help="build a reference kick spectrum from footage")
+    s.add_argument("source")
+    s.add_argument("--roi", type=_roi, required=True, help="x,y,w,h of the diver's fins")
+    s.add_argument("--out", default="reference_spectrum.yaml")
+    s.add_argument("--fps", type=float, default=None)
+    s.add_argument("--topic", default=None)
+    s.add_argument("--params", default=None)
+
+    s = sub.add_parser("replay", help="publish a bag's topics with their timing and /clock")
+    s.add_argument("bag")
+    s.add_argument("--rate", type=float, default=1.0)
+    s.add_argument("--start", type=float, default=0.0, help="start offset (s)")
+    s.add_argument("--loop", action="store_true")
+    s.add_argument("--no-clock", action="store_true", help="do not publish /clock")
+    s.add_argument("--topics", nargs="*", default=None)
+    s.add_argument("--decompress", action="store_true",
+                   help="also publish CompressedImage topics as sensor_msgs/Image on "
+                   "<topic without /compressed>")
+
+    s = sub.add_parser("record", help="record topics to an MCAP bag until Ctrl-C")
+    s.add_argument("out")
+    s.add_argument("--topics", nargs="+", required=True)
+    s.add_argument("--duration", type=float, default=None)
+
+    s = sub.add_parser("bench", help="benchmarks: per-stage cost, floor, peers, latency")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--quick", action="store_true", help="fewer frames and sizes")
+    s.add_argument("--no-peers", action="store_true")
+    s.add_argument("--no-latency", action="store_true")
+
+    s = sub.add_parser("soak", help="long replay through the nodes: memory, queues, drops")
+    s.add_argument("--bag-seconds", type=float, default=3600.0)
+    s.add_argument("--json", action="store_true")
+
+    s = sub.add_parser("params", help="print the parameter tables as ROS 2 YAML")
+    s.add_argument("--check", default=None, metavar="YAML",
+                   help="validate a parameter file instead")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from diver_follow.bags import BagError
+    from diver_follow.evaluate import EvalError
+    from diver_follow.params import ParamError
+    from diver_follow.sources import SourceError
+
+    try:
+        return int(COMMANDS[args.cmd](args) or 0)
+    except (SourceError, BagError, EvalError, ParamError) as exc:
+        print(f"diver-follow {args.cmd}: error: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"diver-follow {args.cmd}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"diver-follow {args.cmd}: interrupted", file=sys.stderr)
+        return 130
+
+
+# ---------------------------------------------------------------------------- commands
+def cmd_track(a):
+    from diver_follow.offline import run_track
+
+    out = a.out or f"{Path(a.source).name.rstrip('/')}.track.csv"
+    run = run_track(a.source, out, params=a.params, fps=a.fps, topic=a.topic, video=a.video,
+                    plot=a.plot, progress=None if not a.no_progress else False)
+    s = run.summary()
+    acq = s["time_to_first_acquisition_s"]
+    print(f"frames: {s['frames']}  speed: {s['processing_fps']:.0f} frames/s")
+    print("first acquisition: " + (f"{acq:.2f} s after the first full window"
+                                   if acq is not None else "never"))
+    print(f"tracking: {100 * s['fraction_tracking']:.1f}% of frames")
+    print(f"track CSV: {out}" + (f"\nvideo: {a.video}" if a.video else "")
+          + (f"\nplot: {a.plot}" if a.plot else ""))
+    return 0
+
+
+def _gt_for(source: str, gt_path, tmp_dir: Path):
+    if gt_path:
+        return gt_path
+    from diver_follow.bags import truth_csv_from_bag
+
+    p = Path(source)
+    if p.is_dir() or p.suffix == ".mcap":
+        out = tmp_dir / "ground_truth.csv"
+        truth_csv_from_bag(p, out)
+        return out
+    from diver_follow.evaluate import EvalError
+
+    raise EvalError("--gt is needed: only a bag carries its own ground truth")
+
+
+def cmd_evaluate(a):
+    import tempfile
+
+    from diver_follow.evaluate import (evaluate, format_report, plot_error, read_ground_truth,
+                                       read_track_csv, write_json)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        size = a.image_size
+        window = 1.5
+        if a.source.endswith(".csv"):
+            rows = read_track_csv(a.source)
+            if a.gt is None:
+                from diver_follow.evaluate import EvalError
+
+                raise EvalError("--gt is needed with a track CSV")
+            gt_path = a.gt
+        else:
+            from diver_follow.offline import run_track
+
+            run = run_track(a.source, None, params=a.params, fps=a.fps, progress=False)
+            rows = run.rows
+            gt_path = _gt_for(a.source, a.gt, tmp)
+        res = evaluate(rows, read_ground_truth(gt_path), image_size=size or (768, 576),
+                       window_s=window)
+    if a.plot:
+        plot_error(res, a.plot)
+    print(write_json(res) if a.json else format_report(res))
+    return 0
+
+
+def cmd_results(a):
+    from diver_follow.results import results_table
+
+    print(results_table(seconds=a.seconds, as_json=a.json))
+    return 0
+
+
+def cmd_synth(a):
+    from diver_follow import footage
+
+    if a.list:
+        for name, spec in footage.SCENES.items():
+            print(f"{name}: {getattr(spec, 'description', '')}")
+        return 0
+    if a.default_bags:
+        footage.make_default_bags(a.default_bags)
+        print(f"wrote the default bags to {a.default_bags}")
+        return 0
+    if not a.out:
+        raise SystemExit("diver-follow synth: --out is needed (bag folder, .mp4 or --images)")
+    from diver_follow.synth_out import write_synth
+
+    n = write_synth(a.scene, a.seed, a.fps, a.duration, a.out, images=a.images)
+    print(f"wrote {n} SYNTHETIC frames of scene {a.scene!r} (seed {a.seed}) to {a.out}")
+    return 0
+
+
+def cmd_reference(a):
+    from diver_follow.pipeline import core_values, load_node_params
+    from diver_follow.params import build_config
+    from diver_follow.sources import open_source, to_luminance
+    from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, build_reference,
+                                      save_reference)
+
+    cfg = build_config(DetectorConfig, DETECTOR_PARAMS,
+                       core_values(load_node_params(a.params, "detector"), DETECTOR_PARAMS))
+    src = open_source(a.source, fps=a.fps, topic=a.topic)
+    frames, stamps = [], []
+    for _, stamp, img in src.frames():
+        frames.append(to_luminance(img))
+        stamps.append(stamp)
+    freqs, amp = build_reference(frames, stamps, a.roi, cfg)
+    save_reference(a.out, freqs, amp, {"source": str(a.source), "roi": list(a.roi)})
+    print(f"reference spectrum from {len(frames)} frames written to {a.out}")
+    return 0
+
+
+def cmd_replay(a):
+    from diver_follow.replay import replay_main
+
+    return replay_main(a)
+
+
+def cmd_record(a):
+    from diver_follow.replay import record_main
+
+    return record_main(a)
+
+
+def cmd_demo(a):
+    from diver_follow.demo import run_demo
+
+    return run_demo(a)
+
+
+def cmd_bench(a):
+    from diver_follow.bench import run_bench
+
+    res = run_bench(quick=a.quick, peers=not a.no_peers, latency=not a.no_latency)
+    if a.json:
+        print(json.dumps(res, indent=2))
+    return 0
+
+
+def cmd_soak(a):
+    from diver_follow.soak import run_soak
+
+    res = run_soak(bag_seconds=a.bag_seconds)
+    if a.json:
+        print(json.dumps(res, indent=2))
+    return 0
+
+
+def cmd_params(a):
+    from diver_follow.config_tables import check_file, render_yaml
+
+    if a.check:
+        check_file(a.check)
+        print(f"{a.check}: every key valid")
+        return 0
+    sys.stdout.write(render_yaml())
+    return 0
+
+
+COMMANDS = {"track": cmd_track, "evaluate": cmd_evaluate, "results": cmd_results,
+            "synth": cmd_synth, "reference": cmd_reference, "replay": cmd_replay,
+            "record": cmd_record, "demo": cmd_demo, "bench": cmd_bench, "soak": cmd_soak,
+            "params": cmd_params}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

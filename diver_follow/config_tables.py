@@ -1,0 +1,110 @@
+"""Every node's parameter table in one ROS-free place: the node's own rows plus its core's.
+
+``render_yaml()`` prints ``config/diver_follow.yaml`` (a comment with meaning, unit, range
+and default on every key); a test keeps the committed file equal to it, so the YAML always
+mirrors the tables. ``check_file(path)`` validates a user's parameter file with the same
+rules the nodes apply, naming the node and key of any bad value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from diver_follow.params import ParamError, ParamSpec, build_config, yaml_block
+
+DETECTOR_NODE_PARAMS = [
+    ParamSpec("input", "raw", "which camera topic to read: raw = 'image' (sensor_msgs/Image), "
+              "compressed = 'image/compressed' (sensor_msgs/CompressedImage)",
+              choices=("raw", "compressed"), read_only=True),
+    ParamSpec("queue_depth", 2, "frames held while the detector is busy; when full the oldest "
+              "is dropped (and counted)", "frames", 1, 100),
+    ParamSpec("publish_debug_image", False, "publish diver/debug_image: the frame with the "
+              "trajectories coloured by score and the best candidate marked"),
+    ParamSpec("reference_file", "", "reference amplitude spectrum YAML for the Bhattacharyya "
+              "score; empty = the default shipped in config/reference_spectrum.yaml"),
+]
+
+
+@dataclass(frozen=True)
+class DetectorNodeConfig:
+    input: str
+    queue_depth: int
+    publish_debug_image: bool
+    reference_file: str
+
+
+TRACKER_NODE_PARAMS = [
+    ParamSpec("publish_rate", 20.0, "rate of the predict-only timer that keeps the estimate "
+              "and state coming when spectra stop", "Hz", 1.0, 200.0),
+    ParamSpec("frame_id", "", "frame_id for outputs when none came with the spectra "
+              "(timer outputs before any spectra)"),
+]
+
+
+@dataclass(frozen=True)
+class TrackerNodeConfig:
+    publish_rate: float
+    frame_id: str
+
+
+SERVO_NODE_PARAMS = [
+    ParamSpec("frame_id", "base_link", "frame_id of cmd_thrust (the vehicle body frame)"),
+]
+
+
+@dataclass(frozen=True)
+class ServoNodeConfig:
+    frame_id: str
+
+
+def node_tables() -> dict[str, list[tuple[list[ParamSpec], type]]]:
+    """node name -> [(specs, config class), ...] (node glue first, then the core)."""
+    from diver_follow.control import SERVO_PARAMS, ServoConfig
+    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+    from diver_follow.tracking import TRACKER_PARAMS, TrackerConfig
+
+    tables = {
+        "detector": [(DETECTOR_NODE_PARAMS, DetectorNodeConfig),
+                     (DETECTOR_PARAMS, DetectorConfig)],
+        "tracker": [(TRACKER_NODE_PARAMS, TrackerNodeConfig), (TRACKER_PARAMS, TrackerConfig)],
+        "servo": [(SERVO_NODE_PARAMS, ServoNodeConfig), (SERVO_PARAMS, ServoConfig)],
+    }
+    try:
+        from diver_follow.footage.simcore import SIM_PARAMS, SimConfig
+
+        tables["sim"] = [(SIM_PARAMS, SimConfig)]
+    except ImportError:
+        pass
+    return tables
+
+
+HEADER = """# diver_follow parameters: one block per node, one comment per key (meaning; unit; range;
+# default). Generated from the tables in the code by `diver-follow params`; a test keeps
+# this file equal to them. Floats must be written with a decimal point where ROS reads
+# the file directly (a node built from these tables also accepts an integer for a float).
+"""
+
+
+def render_yaml() -> str:
+    out = [HEADER]
+    for node, tables in node_tables().items():
+        specs = [s for t, _ in tables for s in t]
+        out.append(yaml_block(node, specs))
+    return "\n".join(out)
+
+
+def check_file(path) -> None:
+    from diver_follow.pipeline import load_node_params
+
+    for node, tables in node_tables().items():
+        values = load_node_params(path, node)
+        known = {s.name for t, _ in tables for s in t} | {"use_sim_time"}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ParamError(f"{node}: unknown parameter(s) {', '.join(unknown)}")
+        for specs, cls in tables:
+            names = {s.name for s in specs}
+            try:
+                build_config(cls, specs, {k: v for k, v in values.items() if k in names})
+            except ParamError as exc:
+                raise ParamError(f"{node}.{exc}") from None

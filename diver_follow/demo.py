@@ -1,0 +1,239 @@
+"""``diver-follow demo``: the deployment shape, end to end, on the shipped bag.
+
+Starts ``detector``, ``tracker`` and ``servo`` as three separate processes talking over
+DDS (Fast DDS with the shared-memory profile in ``config/fastdds_shm.xml``), replays the
+default bag on bag time (``/clock``, ``use_sim_time``) with its compressed camera stream
+decompressed to ``sensor_msgs/Image`` like a live camera, records the nodes' outputs to an
+MCAP bag, shuts everything down, and reports: message counts per topic, acquisition time,
+hit rate against the bag's ground truth, the thrust command range, per-stage latency, and
+where the annotated video and the plot are. ``--sim`` runs the closed-loop simulator
+instead of a bag.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CAMERA = "/camera/image_raw"
+OUTPUTS = {
+    "/diver/spectra": "sensor_msgs/msg/PointCloud2",
+    "/diver/track": "diagnostic_msgs/msg/DiagnosticArray",
+    "/diver/position": "geometry_msgs/msg/PointStamped",
+    "/cmd_thrust": "geometry_msgs/msg/WrenchStamped",
+}
+
+
+def share_file(*parts) -> Path:
+    """A file of the package: the installed share dir if there is one, else the source."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        p = Path(get_package_share_directory("diver_follow"), *parts)
+        if p.exists():
+            return p
+    except Exception:  # no ament index entry: a source checkout
+        pass
+    return ROOT.joinpath(*parts)
+
+
+def default_bag() -> Path:
+    return ROOT / "bags" / "pool"
+
+
+def ros_env() -> dict:
+    env = dict(os.environ)
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(share_file("config", "fastdds_shm.xml"))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def start_nodes(env: dict, log_dir: Path, extra: dict[str, list[str]] | None = None,
+                sim_time: bool = True, names=("detector", "tracker", "servo")):
+    params = str(share_file("config", "diver_follow.yaml"))
+    procs = {}
+    for name in names:
+        args = [sys.executable, "-m", f"diver_follow.nodes.{name}", "--ros-args",
+                "--params-file", params, "-p", f"use_sim_time:={'true' if sim_time else 'false'}"]
+        if name in ("detector", "sim"):
+            args += ["-r", f"image:={CAMERA}"]
+        args += (extra or {}).get(name, [])
+        log = open(log_dir / f"{name}.log", "w")
+        procs[name] = (subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                        start_new_session=True), log)
+    return procs
+
+
+def stop_nodes(procs, timeout: float = 10.0) -> dict[str, int]:
+    codes = {}
+    for name, (p, _) in procs.items():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    end = time.monotonic() + timeout
+    for name, (p, log) in procs.items():
+        try:
+            codes[name] = p.wait(timeout=max(end - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = p.wait()
+        log.close()
+    return codes
+
+
+def wait_for(pred, timeout: float, step: float = 0.1) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(step)
+    return bool(pred())
+
+
+def run_demo(a) -> int:
+    if a.sim:
+        from diver_follow.simdemo import run_sim_demo
+
+        return run_sim_demo(a)
+    bag = Path(a.bag) if a.bag else default_bag()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = ros_env()
+    os.environ.update({k: env[k] for k in ("RMW_IMPLEMENTATION",
+                                            "FASTRTPS_DEFAULT_PROFILES_FILE",
+                                            "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from diver_follow.bags import BagError
+    from diver_follow.replay import BagPlayer, TopicRecorder
+
+    rec_path = out / "outputs"
+    if rec_path.exists():
+        import shutil
+
+        shutil.rmtree(rec_path)
+    print(f"demo: bag {bag} (SYNTHETIC footage), output in {out}/")
+    rclpy.init()
+    player = recorder = None
+    procs = {}
+    spin_stop = threading.Event()
+    try:
+        # stamp of each camera frame -> wall time it was published, for latency
+        sent: dict[int, float] = {}
+        arrivals: dict[str, dict[int, float]] = {t: {} for t in OUTPUTS}
+        player = BagPlayer(bag, rate=a.rate, clock=True, decompress=True,
+                           on_image_sent=lambda m: sent.__setitem__(_stamp_ns(m),
+                                                                    time.monotonic()))
+        recorder = TopicRecorder(rec_path, OUTPUTS, on_message=_arrival_logger(arrivals))
+        raw_pub = next(iter(player.raw_pubs.values()), None)
+        if raw_pub is None:
+            raise BagError(f"{bag}: no CompressedImage camera topic to replay as {CAMERA}")
+        procs = start_nodes(env, out, extra={"servo": ["-p", "enabled_at_start:=true"]})
+        ex = SingleThreadedExecutor()
+        ex.add_node(recorder)
+        ex.add_node(player)
+        spinner = threading.Thread(target=_spin, args=(ex, spin_stop), daemon=True)
+        spinner.start()
+        ok = wait_for(lambda: raw_pub.get_subscription_count() >= 1
+                      and all(recorder.count_publishers(t) >= 1 for t in OUTPUTS), 60.0)
+        dead = [n for n, (p, _) in procs.items() if p.poll() is not None]
+        if dead or not ok:
+            print(f"demo: nodes did not come up ({', '.join(dead) or 'discovery timeout'}); "
+                  f"see {out}/*.log", file=sys.stderr)
+            return 1
+        print("demo: detector, tracker, servo running as 3 processes; replaying ...")
+        t0 = time.monotonic()
+        stats = player.play()
+        time.sleep(1.0)  # let the last frames through the pipeline
+        wall = time.monotonic() - t0
+    finally:
+        spin_stop.set()
+        codes = stop_nodes(procs) if procs else {}
+        counts = recorder.close() if recorder is not None else {}
+        if player is not None:
+            player.close()
+        for n in (player, recorder):
+            if n is not None:
+                n.destroy_node()
+        rclpy.try_shutdown()
+    return report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall)
+
+
+def _spin(ex, stop):
+    while not stop.is_set():
+        ex.spin_once(timeout_sec=0.05)
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def _arrival_logger(arrivals):
+    """on_message hook: the wall arrival time of each output, by its header stamp."""
+    from rclpy.serialization import deserialize_message
+
+    from diver_follow.replay import msg_class
+
+    classes = {t: msg_class(ty) for t, ty in OUTPUTS.items()}
+
+    def on_message(topic, data):
+        now = time.monotonic()
+        try:
+            m = deserialize_message(data, classes[topic])
+        except Exception:  # unreadable: it was still recorded and counted
+            return
+        arrivals[topic].setdefault(_stamp_ns(m), now)
+    return on_message
+
+
+def _latency(sent, arr) -> dict | None:
+    lat = [1e3 * (arr[s] - sent[s]) for s in arr if s in sent]
+    if not lat:
+        return None
+    lat = np.asarray(lat)
+    return {"median_ms": float(np.median(lat)), "p99_ms": float(np.percentile(lat, 99)),
+            "n": int(lat.size)}
+
+
+def report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall) -> int:
+    from diver_follow.demo_report import analyse
+
+    print("\n=== diver-follow demo ===")
+    print(f"replayed {bag}: " + ", ".join(f"{t} {n}" for t, n in stats.published.items())
+          + f" messages in {wall:.1f} s")
+    print(f"camera frames sent as sensor_msgs/Image on {CAMERA}: {len(sent)}")
+    print("messages received over DDS from the node processes (recorded to "
+          f"{rec_path}):")
+    for t in OUTPUTS:
+        print(f"  {t}: {counts.get(t, 0)}")
+    res = analyse(bag, rec_path, out)
+    for line in res["lines"]:
+        print(line)
+    print("latency, camera frame published -> output received (wall clock, ms):")
+    for t, label in (("/diver/spectra", "detector"), ("/diver/track", "detector+tracker"),
+                     ("/cmd_thrust", "image to thrust")):
+        lt = _latency(sent, arrivals[t])
+        if lt:
+            print(f"  {label:17s} median {lt['median_ms']:.1f}  p99 {lt['p99_ms']:.1f} "
+                  f"(n={lt['n']})")
+    print("node exit codes: " + ", ".join(f"{n}={c}" for n, c in codes.items()))
+    ok = (all(counts.get(t, 0) > 0 for t in OUTPUTS)
+          and all(c in (0, -2, 130) for c in codes.values()))
+    print("demo: OK" if ok else "demo: FAILED (see the logs in the output folder)")
+    return 0 if ok else 1
+
+
+def finite(v) -> bool:
+    return v is not None and math.isfinite(v)

@@ -1,0 +1,230 @@
+"""``diver-follow evaluate``: score a track against ground truth.
+
+Ground truth comes in the generator's CSV format (header ``frame,stamp,id,x,y,w,h,cx,cy,
+kick_hz,direction``; a row with an empty id marks a frame with no diver) or in the
+MOTChallenge format (no header, ``frame,id,x,y,w,h,...`` with 1-based frames); frames
+that a MOT file does not list have no diver.
+
+Metrics (frames are matched by index):
+
+- ``hit_rate``: over frames with a diver, from the first acquisition on, the fraction in
+  which the estimate lies inside a ground-truth box (no estimate = a miss)
+- ``centre_error_px`` (mean, median, p95) and the same as a fraction of the image diagonal:
+  distance from the estimate to the nearest ground-truth centre, frames with both
+- ``time_to_acquire_s``: first ``tracking`` frame minus the first frame with a diver;
+  ``acquire_after_window_s`` subtracts the detector's window (its first possible output)
+- ``reacquire_s``: after each loss of the track while a diver is in view, the time until
+  it is tracking again (mean, max, count)
+- ``false_track_per_1000``: frames in the tracking state with no diver in view, per 1000
+  frames with no diver
+- ``fragments``: the number of separate tracking segments over the diver frames
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+class EvalError(RuntimeError):
+    pass
+
+
+@dataclass
+class GTFrame:
+    boxes: list  # [(x, y, w, h)]
+    centres: list
+
+
+def read_ground_truth(path) -> dict[int, GTFrame]:
+    p = Path(path)
+    if not p.is_file():
+        raise EvalError(f"{p}: ground-truth file not found")
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise EvalError(f"{p}: cannot read ({exc})") from None
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise EvalError(f"{p}: empty ground-truth file")
+    first = lines[0].split(",")
+    out: dict[int, GTFrame] = {}
+    try:
+        if first[0].strip() == "frame":
+            rows = csv.DictReader(lines)
+            need = {"frame", "id", "x", "y", "w", "h"}
+            if not need <= set(rows.fieldnames or []):
+                raise EvalError(f"{p}: header lacks {sorted(need - set(rows.fieldnames))}")
+            for r in rows:
+                f = int(r["frame"])
+                g = out.setdefault(f, GTFrame([], []))
+                if r["id"].strip() == "":
+                    continue
+                x, y, w, h = (float(r[k]) for k in ("x", "y", "w", "h"))
+                g.boxes.append((x, y, w, h))
+                cx = float(r["cx"]) if r.get("cx") not in (None, "") else x + w / 2
+                cy = float(r["cy"]) if r.get("cy") not in (None, "") else y + h / 2
+                g.centres.append((cx, cy))
+        else:  # MOTChallenge: frame,id,x,y,w,h,... 1-based frames
+            last = 0
+            for ln in lines:
+                v = ln.split(",")
+                if len(v) < 6:
+                    raise EvalError(f"{p}: MOT row needs at least 6 columns: {ln!r}")
+                f = int(float(v[0])) - 1
+                x, y, w, h = (float(s) for s in v[2:6])
+                g = out.setdefault(f, GTFrame([], []))
+                g.boxes.append((x, y, w, h))
+                g.centres.append((x + w / 2, y + h / 2))
+                last = max(last, f)
+            for f in range(last + 1):
+                out.setdefault(f, GTFrame([], []))
+    except (ValueError, KeyError) as exc:
+        raise EvalError(f"{p}: malformed ground truth ({exc})") from None
+    return out
+
+
+def read_track_csv(path) -> list[dict]:
+    p = Path(path)
+    if not p.is_file():
+        raise EvalError(f"{p}: track CSV not found")
+    with open(p, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if rows and not {"frame", "stamp", "state", "x", "y"} <= set(rows[0]):
+        raise EvalError(f"{p}: not a diver-follow track CSV (columns {list(rows[0])})")
+    return rows
+
+
+def _num(s) -> float:
+    try:
+        return float(s) if s not in (None, "") else math.nan
+    except ValueError:
+        return math.nan
+
+
+def evaluate(track_rows: list[dict], gt: dict[int, GTFrame], image_size=(768, 576),
+             window_s: float = 1.5) -> dict:
+    diag = math.hypot(*image_size)
+    frames = [int(r["frame"]) for r in track_rows]
+    stamps = np.array([_num(r["stamp"]) for r in track_rows])
+    states = [r["state"] for r in track_rows]
+    xs = np.array([_num(r["x"]) for r in track_rows])
+    ys = np.array([_num(r["y"]) for r in track_rows])
+    present = np.array([bool(gt.get(f) and gt[f].boxes) for f in frames])
+    tracking = np.array([s == "tracking" for s in states])
+    inside = np.zeros(len(frames), bool)
+    err = np.full(len(frames), np.nan)
+    for k, f in enumerate(frames):
+        g = gt.get(f)
+        if not g or not g.boxes or not math.isfinite(xs[k]):
+            continue
+        inside[k] = any(bx <= xs[k] <= bx + bw and by <= ys[k] <= by + bh
+                        for bx, by, bw, bh in g.boxes)
+        err[k] = min(math.hypot(xs[k] - cx, ys[k] - cy) for cx, cy in g.centres)
+    res: dict = {"frames": len(frames), "diver_frames": int(present.sum()),
+                 "no_diver_frames": int((~present).sum())}
+    first_diver = int(np.argmax(present)) if present.any() else None
+    acq = None
+    if first_diver is not None:
+        hits = np.flatnonzero(tracking & present)
+        acq = int(hits[0]) if hits.size else None
+    if acq is not None:
+        after = present.copy()
+        after[:acq] = False
+        res["hit_rate"] = float(inside[after].mean()) if after.any() else None
+        res["time_to_acquire_s"] = float(stamps[acq] - stamps[first_diver])
+        res["acquire_after_window_s"] = max(res["time_to_acquire_s"] - window_s, 0.0)
+    else:
+        res["hit_rate"] = 0.0 if present.any() else None
+        res["time_to_acquire_s"] = None
+        res["acquire_after_window_s"] = None
+    e = err[np.isfinite(err)]
+    res["centre_error_px"] = ({"mean": float(e.mean()), "median": float(np.median(e)),
+                               "p95": float(np.percentile(e, 95))} if e.size else None)
+    res["centre_error_frac_diag"] = ({k: v / diag for k, v in res["centre_error_px"].items()}
+                                     if e.size else None)
+    # re-acquisition and fragmentation over diver frames after the first acquisition
+    gaps, frag, lost_at = [], 0, None
+    prev = False
+    for k in range(len(frames)):
+        if acq is None or k < acq:
+            continue
+        t = bool(tracking[k] and present[k])
+        if t and not prev:
+            frag += 1
+            if lost_at is not None:
+                gaps.append(float(stamps[k] - stamps[lost_at]))
+                lost_at = None
+        if prev and not t and present[k]:
+            lost_at = k
+        prev = t
+    res["fragments"] = frag
+    res["reacquire_s"] = ({"count": len(gaps), "mean": float(np.mean(gaps)),
+                           "max": float(np.max(gaps))} if gaps else {"count": 0})
+    nd = ~present
+    res["false_track_per_1000"] = (float(1000.0 * (tracking & nd).sum() / nd.sum())
+                                   if nd.any() else None)
+    res["_series"] = {"stamp": stamps.tolist(), "error": err.tolist(),
+                      "present": present.tolist(), "tracking": tracking.tolist()}
+    return res
+
+
+def public(res: dict) -> dict:
+    return {k: v for k, v in res.items() if not k.startswith("_")}
+
+
+def format_report(res: dict) -> str:
+    def f(v, unit="", pct=False):
+        if v is None:
+            return "n/a"
+        return f"{100 * v:.1f}%" if pct else f"{v:.2f}{unit}"
+
+    ce = res.get("centre_error_px") or {}
+    cf = res.get("centre_error_frac_diag") or {}
+    ra = res.get("reacquire_s") or {}
+    lines = [
+        f"frames {res['frames']} (diver {res['diver_frames']}, none {res['no_diver_frames']})",
+        f"hit rate after acquisition: {f(res.get('hit_rate'), pct=True)}",
+        f"centre error: mean {f(ce.get('mean'), ' px')}, median {f(ce.get('median'), ' px')}"
+        f" ({f(cf.get('median'), pct=True)} of the diagonal)",
+        f"time to acquire: {f(res.get('time_to_acquire_s'), ' s')} "
+        f"({f(res.get('acquire_after_window_s'), ' s')} after the first full window)",
+        f"re-acquisitions: {ra.get('count', 0)}"
+        + (f", mean {ra['mean']:.2f} s, max {ra['max']:.2f} s" if ra.get("count") else ""),
+        f"false-track frames per 1000 no-diver frames: {f(res.get('false_track_per_1000'))}",
+        f"track fragments: {res['fragments']}",
+    ]
+    return "\n".join(lines)
+
+
+def write_json(res: dict, path=None) -> str:
+    text = json.dumps(public(res), indent=2)
+    if path:
+        Path(path).write_text(text + "\n")
+    return text
+
+
+def plot_error(res: dict, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = res["_series"]
+    t = np.asarray(s["stamp"], float)
+    fig, ax = plt.subplots(figsize=(8, 3))
+    ax.plot(t, s["error"], lw=1, label="centre error (px)")
+    ax.fill_between(t, 0, 1, where=np.asarray(s["present"], bool), color="green", alpha=0.08,
+                    transform=ax.get_xaxis_transform(), label="diver in view")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("error (px)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

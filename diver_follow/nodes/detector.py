@@ -1,0 +1,215 @@
+"""Node ``detector``: camera frames in, directional Fourier spectra out.
+
+Subscribes ``image`` (sensor_msgs/Image, sensor-data QoS) or, with ``input: compressed``,
+``image/compressed`` (sensor_msgs/CompressedImage). The callback only queues the frame
+(a bounded deque: when full, the OLDEST queued frame is dropped and counted); a worker
+thread runs the pure detector core and publishes ``diver/spectra`` (PointCloud2, layout in
+``diver_follow.wire``) with the source frame's header, optionally ``diver/debug_image``,
+and ``/diagnostics`` once a second.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from sensor_msgs.msg import CompressedImage, Image, PointCloud2
+
+from diver_follow import image as im
+from diver_follow import wire
+from diver_follow.nodes.common import (CAMERA_QOS, STREAM_QOS, RateMeter, diagnostic,
+                                       run_node)
+from diver_follow.config_tables import DETECTOR_NODE_PARAMS, DetectorNodeConfig
+from diver_follow.params import ParamBinding
+from diver_follow.pipeline import default_reference_file
+from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
+                                  load_reference)
+
+
+class DetectorNodeConfig:
+    input: str
+    queue_depth: int
+    publish_debug_image: bool
+    reference_file: str
+
+
+def default_reference_file() -> Path:
+    """config/reference_spectrum.yaml from the installed share dir, else the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        p = Path(get_package_share_directory("diver_follow")) / "config"
+        if (p / "reference_spectrum.yaml").is_file():
+            return p / "reference_spectrum.yaml"
+    except Exception:  # not installed with an ament index: fall back to the source tree
+        pass
+    return Path(__file__).resolve().parents[2] / "config" / "reference_spectrum.yaml"
+
+
+class DetectorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("detector", **kwargs)
+        self.node_params = ParamBinding(self, DETECTOR_NODE_PARAMS, DetectorNodeConfig,
+                                        self._on_node_params)
+        self.core_params = ParamBinding(self, DETECTOR_PARAMS, DetectorConfig,
+                                        self._on_core_params)
+        self._lock = threading.Lock()
+        self.detector = DirectionalDetector(self.core_params.config,
+                                            reference=self._load_reference())
+        ncfg = self.node_params.config
+        self._queue: collections.deque = collections.deque(maxlen=ncfg.queue_depth)
+        self._cv = threading.Condition()
+        self._stop = False
+        self.frames_in = RateMeter()
+        self.frames_done = 0
+        self.dropped = 0
+        self.rejected = 0
+        self.proc_ms = collections.deque(maxlen=200)
+        self.last_status = "waiting for frames"
+        self._said_status = None
+        self._source = None  # (encoding, width, height) of the current stream
+        if ncfg.input == "compressed":
+            self.sub = self.create_subscription(CompressedImage, "image/compressed",
+                                                self._on_frame, CAMERA_QOS)
+        else:
+            self.sub = self.create_subscription(Image, "image", self._on_frame, CAMERA_QOS)
+        self.pub = self.create_publisher(PointCloud2, "diver/spectra", STREAM_QOS)
+        self.debug_pub = self.create_publisher(Image, "diver/debug_image", CAMERA_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        self._worker = threading.Thread(target=self._work, name="detector-worker",
+                                        daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f"detector ready: {self.sub.topic_name} ({ncfg.input}) -> {self.pub.topic_name}, "
+            f"{len(self.detector.directions())} directions, window "
+            f"{self.core_params.config.window_s:g} s")
+
+    # ------------------------------------------------------------------ parameters
+    def _load_reference(self):
+        path = self.node_params.config.reference_file or str(default_reference_file())
+        try:
+            return load_reference(path)
+        except (OSError, ValueError) as exc:
+            self.get_logger().warning(f"reference spectrum {path!r} not loaded ({exc}); the "
+                                      "Bhattacharyya score is off until a valid one is set")
+            return None
+
+    def _on_node_params(self, cfg, changed):
+        if "queue_depth" in changed:
+            with self._cv:
+                self._queue = collections.deque(self._queue, maxlen=cfg.queue_depth)
+        if "reference_file" in changed:
+            path = cfg.reference_file or str(default_reference_file())
+            ref = load_reference(path)  # raises ValueError/OSError -> change rejected
+            with self._lock:
+                self.detector.set_reference(ref)
+
+    def _on_core_params(self, cfg, changed):
+        with self._lock:
+            self.detector.set_config(cfg)
+
+    # ------------------------------------------------------------------ input
+    def _on_frame(self, msg):
+        self.frames_in.tick()
+        with self._cv:
+            if len(self._queue) == self._queue.maxlen:
+                self.dropped += 1
+            self._queue.append(msg)
+            self._cv.notify()
+
+    def _work(self):
+        while True:
+            with self._cv:
+                while not self._queue and not self._stop:
+                    self._cv.wait(0.5)
+                if self._stop:
+                    return
+                msg = self._queue.popleft()
+            try:
+                self.process(msg)
+            except Exception as exc:  # never let one frame take the node down
+                self.get_logger().error(f"frame skipped: unexpected error {exc!r}",
+                                        throttle_duration_sec=2.0)
+
+    def process(self, msg):
+        """Decode one frame, run the core, publish. Returns the result (or None)."""
+        t0 = time.perf_counter()
+        try:
+            lum = im.luminance_of(msg)
+        except im.ImageFormatError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f"bad frame skipped ({self.rejected} so far): {exc}",
+                                      throttle_duration_sec=2.0)
+            return None
+        source = (getattr(msg, "encoding", getattr(msg, "format", "")),
+                  lum.shape[1], lum.shape[0])
+        stamp = wire.stamp_to_sec(msg.header.stamp)
+        with self._lock:
+            if self._source is not None and source != self._source:
+                self.get_logger().info(f"stream changed {self._source} -> {source}: reset")
+                self.detector.reset()
+            self._source = source
+            result = self.detector.process(lum, stamp)
+        if result is None:
+            self._say_status("bootstrapping: filling the first window")
+            return None
+        self._say_status(result.status)
+        out = wire.encode_spectra(result, msg.header)
+        self.pub.publish(out)
+        self.frames_done += 1
+        self.proc_ms.append((time.perf_counter() - t0) * 1e3)
+        if self.node_params.config.publish_debug_image:
+            self._publish_debug(msg, result)
+        return result
+
+    def _say_status(self, status: str):
+        self.last_status = status
+        if status != self._said_status:
+            log = self.get_logger().info if status == "ok" else self.get_logger().warning
+            log(f"detector status: {status}")
+            self._said_status = status
+
+    def _publish_debug(self, msg, result):
+        from diver_follow.draw import draw_spectra
+
+        try:
+            bgr = (im.compressed_to_numpy(msg) if isinstance(msg, CompressedImage)
+                   else im.to_bgr(msg))
+        except im.ImageFormatError:
+            return
+        canvas = draw_spectra(np.ascontiguousarray(bgr).copy(), result)
+        self.debug_pub.publish(im.numpy_to_image(canvas, "bgr8", header=msg.header))
+
+    def _publish_diagnostics(self):
+        ms = np.asarray(self.proc_ms) if self.proc_ms else np.zeros(1)
+        ok = self.last_status == "ok"
+        level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
+        self.diag_pub.publish(diagnostic(self, "detector", level, self.last_status, {
+            "input_rate_hz": f"{self.frames_in.rate():.2f}",
+            "frames_processed": self.frames_done,
+            "frames_dropped_queue_full": self.dropped,
+            "frames_rejected_malformed": self.rejected,
+            "processing_ms_median": f"{float(np.median(ms)):.3f}",
+            "processing_ms_max": f"{float(ms.max()):.3f}",
+            "queue_depth": self.node_params.config.queue_depth,
+        }))
+
+    def destroy_node(self):
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        if self._worker.is_alive():
+            self._worker.join(timeout=5.0)
+        return super().destroy_node()
+
+
+def main(args=None):
+    return run_node(DetectorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,158 @@
+"""Node ``tracker``: directional spectra in, the diver's image position out (UKF).
+
+Subscribes ``diver/spectra``. Each spectra message is one predict + update of the pure
+``DiverTracker`` and is answered at once, with the spectra's header, on:
+
+- ``diver/position``   geometry_msgs/PointStamped, image pixels (only while a track exists)
+- ``diver/pose``       geometry_msgs/PoseWithCovarianceStamped: the same position with its
+                       2x2 covariance in the x/y block (px^2), for tools that want it
+- ``diver/track``      diagnostic_msgs/DiagnosticArray: state, kick frequency, velocity,
+                       confidence, ... (layout in ``diver_follow.wire``); always published
+
+A timer at ``publish_rate`` keeps the estimate and its state coming when spectra stop:
+it runs predict-only steps, so silence turns the state to lost and then searching within
+the configured timeouts. The timer works in the spectra's stamp timeline (the last stamp
+plus the clock time elapsed since it arrived), so it agrees with bag stamps whether or not
+``use_sim_time`` is set.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+
+from diver_follow import wire
+from diver_follow.nodes.common import STREAM_QOS, diagnostic, header_at, now_sec, run_node
+from diver_follow.config_tables import TRACKER_NODE_PARAMS, TrackerNodeConfig
+from diver_follow.params import ParamBinding
+from diver_follow.tracking import TRACKER_PARAMS, DiverTracker, TrackerConfig
+from diver_follow.pipeline import candidates_from_spectra, range_proxy_near
+
+
+class TrackerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("tracker", **kwargs)
+        self.node_params = ParamBinding(self, TRACKER_NODE_PARAMS, TrackerNodeConfig,
+                                        self._on_node_params)
+        self.core_params = ParamBinding(self, TRACKER_PARAMS, TrackerConfig,
+                                        lambda cfg, _: self.tracker.set_config(cfg))
+        self.tracker = DiverTracker(self.core_params.config)
+        self.sub = self.create_subscription(PointCloud2, "diver/spectra", self._on_spectra,
+                                            STREAM_QOS)
+        self.pos_pub = self.create_publisher(PointStamped, "diver/position", STREAM_QOS)
+        self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, "diver/pose",
+                                              STREAM_QOS)
+        self.track_pub = self.create_publisher(DiagnosticArray, "diver/track", STREAM_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._frame_id = self.node_params.config.frame_id
+        self._image_size = (math.nan, math.nan)
+        self._range_proxy = math.nan
+        self._last_stamp: float | None = None
+        self._last_arrival = 0.0
+        self._interval: float | None = None  # smoothed spectra arrival interval (s)
+        self.spectra_in = 0
+        self.bad_spectra = 0
+        self.timer = self.create_timer(1.0 / self.node_params.config.publish_rate,
+                                       self._on_timer)
+        self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        self.last = None
+        self.get_logger().info(f"tracker ready: {self.sub.topic_name} -> "
+                               f"{self.pos_pub.topic_name}, {self.track_pub.topic_name}")
+
+    def _on_node_params(self, cfg, changed):
+        if "publish_rate" in changed:
+            self.timer.cancel()
+            self.destroy_timer(self.timer)
+            self.timer = self.create_timer(1.0 / cfg.publish_rate, self._on_timer)
+
+    def _on_spectra(self, msg):
+        try:
+            spectra = wire.decode_spectra(msg)
+        except wire.WireError as exc:
+            self.bad_spectra += 1
+            self.get_logger().warning(f"spectra message skipped: {exc}",
+                                      throttle_duration_sec=2.0)
+            return
+        self.spectra_in += 1
+        self._frame_id = msg.header.frame_id or self._frame_id
+        self._image_size = spectra.image_size
+        cands = candidates_from_spectra(spectra)
+        est = self.tracker.step(spectra.stamp, cands, spectra.image_size)
+        self._range_proxy = range_proxy_near(spectra, est, self._range_proxy)
+        arrival = now_sec(self)
+        if self._last_stamp is not None and arrival > self._last_arrival:
+            gap = arrival - self._last_arrival
+            self._interval = gap if self._interval is None else 0.9 * self._interval + 0.1 * gap
+        self._last_stamp = spectra.stamp
+        self._last_arrival = arrival
+        self._publish(est, msg.header)
+
+    def _on_timer(self):
+        if self._last_stamp is None:
+            return
+        period = 1.0 / self.node_params.config.publish_rate
+        elapsed = now_sec(self) - self._last_arrival
+        expected = max(1.5 * period, 2.0 * (self._interval or 0.0))
+        if elapsed < expected:
+            return  # spectra are flowing (each was answered already) or only just late
+        t = self._last_stamp + elapsed
+        est = self.tracker.predict_to(t)
+        self._publish(est, header_at(t, self._frame_id))
+
+    def _publish(self, est, header):
+        for w in self.tracker.warnings:
+            self.get_logger().warning(f"track: {w}")
+        self.tracker.warnings.clear()
+        if self.last is not None and est.state != self.last.state:
+            self.get_logger().info(f"track state {self.last.state} -> {est.state}")
+        self.last = est
+        values = {
+            "x": est.x, "y": est.y, "cov_xx": est.cov[0][0], "cov_xy": est.cov[0][1],
+            "cov_yy": est.cov[1][1], "vx": est.velocity[0], "vy": est.velocity[1],
+            "confidence": est.confidence, "kick_hz": est.kick_hz,
+            "direction": est.direction, "coasting": est.coasting,
+            "time_since_update": est.time_since_update,
+            "image_w": self._image_size[0], "image_h": self._image_size[1],
+            "range_proxy": self._range_proxy,
+        }
+        self.track_pub.publish(wire.encode_track(values, est.state, header))
+        if est.state != "searching" and math.isfinite(est.x) and math.isfinite(est.y):
+            p = PointStamped()
+            p.header = header
+            p.point.x, p.point.y = float(est.x), float(est.y)
+            self.pos_pub.publish(p)
+            pose = PoseWithCovarianceStamped()
+            pose.header = header
+            pose.pose.pose.position.x, pose.pose.pose.position.y = float(est.x), float(est.y)
+            pose.pose.pose.orientation.w = 1.0
+            cov = np.zeros((6, 6))
+            cov[:2, :2] = np.asarray(est.cov, float).reshape(2, 2)
+            cov[2, 2] = cov[3, 3] = cov[4, 4] = cov[5, 5] = 1e9  # unobserved
+            pose.pose.covariance = cov.reshape(-1).tolist()
+            self.pose_pub.publish(pose)
+
+    def _publish_diagnostics(self):
+        est = self.last
+        state = est.state if est is not None else "searching"
+        level = DiagnosticStatus.OK if state != "lost" else DiagnosticStatus.WARN
+        vals = {"state": state, "spectra_received": self.spectra_in,
+                "spectra_rejected": self.bad_spectra}
+        vals.update({k: v for k, v in self.tracker.stats.items()})
+        if est is not None:
+            vals.update({"x": f"{est.x:.1f}", "y": f"{est.y:.1f}",
+                         "kick_hz": f"{est.kick_hz:.2f}",
+                         "time_since_update": f"{est.time_since_update:.2f}"})
+        self.diag_pub.publish(diagnostic(self, "tracker", level, state, vals))
+
+
+def main(args=None):
+    return run_node(TrackerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

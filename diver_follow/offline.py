@@ -1,0 +1,222 @@
+"""``diver-follow track``: the detector and tracker on recorded footage, without DDS.
+
+Writes the track as CSV with exactly the columns ``frame,stamp,state,x,y,confidence,
+direction``; optionally an annotated video and a plot in the style of the paper's
+Fig. 6/7 (track over time, and the spectra of the winning and a losing direction).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from diver_follow.pipeline import Pipeline
+from diver_follow.sources import open_source, to_luminance
+
+CSV_COLUMNS = ("frame", "stamp", "state", "x", "y", "confidence", "direction")
+
+
+@dataclass
+class TrackRun:
+    rows: list = field(default_factory=list)
+    frames: int = 0
+    seconds: float = 0.0
+    first_window_stamp: float | None = None
+    first_acquired_stamp: float | None = None
+    best_frame: dict | None = None   # spectra snapshot for the plot
+    first_stamp: float | None = None
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else 0.0
+
+    def summary(self) -> dict:
+        tracking = sum(1 for r in self.rows if r["state"] == "tracking")
+        acq = (None if self.first_acquired_stamp is None or self.first_window_stamp is None
+               else self.first_acquired_stamp - self.first_window_stamp)
+        return {"frames": self.frames,
+                "time_to_first_acquisition_s": acq,
+                "fraction_tracking": tracking / self.frames if self.frames else 0.0,
+                "processing_fps": self.fps}
+
+
+class Progress:
+    """A small progress line on stderr (only when stderr is a terminal, or forced)."""
+
+    def __init__(self, total: int | None, enabled: bool | None = None):
+        self.total = total
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self._last = 0.0
+
+    def update(self, n: int, extra: str = ""):
+        if not self.enabled:
+            return
+        t = time.monotonic()
+        if t - self._last < 0.2 and (self.total is None or n < self.total):
+            return
+        self._last = t
+        if self.total:
+            frac = min(n / self.total, 1.0)
+            bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+            sys.stderr.write(f"\r[{bar}] {n}/{self.total} {extra}")
+        else:
+            sys.stderr.write(f"\r{n} frames {extra}")
+        sys.stderr.flush()
+
+    def close(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _fmt(v: float) -> str:
+    return "" if v is None or not math.isfinite(v) else f"{v:.2f}"
+
+
+def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, video=None,
+              plot=None, progress=None, limit=None) -> TrackRun:
+    src = open_source(source_path, fps=fps, topic=topic)
+    pipe = Pipeline(params_file=params)
+    run = TrackRun()
+    writer = None
+    total = None
+    if src.kind == "bag":
+        from diver_follow.bags import count_images
+
+        try:
+            total = count_images(src.path, topic)
+        except Exception:  # the count is only for the progress bar
+            total = None
+    bar = Progress(total, progress)
+    t0 = time.perf_counter()
+    try:
+        for i, stamp, img in src.frames():
+            if limit is not None and i >= limit:
+                break
+            lum = to_luminance(img)
+            out = pipe.step(lum, stamp)
+            est = out.estimate
+            run.frames += 1
+            if run.first_stamp is None:
+                run.first_stamp = stamp
+            if out.spectra is not None and run.first_window_stamp is None:
+                run.first_window_stamp = stamp
+            if est.state == "tracking" and run.first_acquired_stamp is None:
+                run.first_acquired_stamp = stamp
+            has = est.state != "searching" and math.isfinite(est.x)
+            run.rows.append({
+                "frame": i, "stamp": f"{stamp:.6f}", "state": est.state,
+                "x": _fmt(est.x) if has else "", "y": _fmt(est.y) if has else "",
+                "confidence": f"{est.confidence:.3f}" if has else "",
+                "direction": est.direction if has and est.direction >= 0 else ""})
+            if out.spectra is not None:
+                _keep_best(run, out.spectra, i)
+            if video is not None:
+                writer = _write_video_frame(writer, video, img, out, src.fps or 10.0)
+            bar.update(run.frames, f"{est.state}")
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.release()
+    run.seconds = time.perf_counter() - t0
+    if out_csv is not None:
+        write_csv(out_csv, run.rows)
+    if plot is not None:
+        write_plot(plot, run)
+    return run
+
+
+def write_csv(path, rows):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _keep_best(run: TrackRun, spectra, frame: int):
+    if len(spectra.candidates) == 0:
+        return
+    best = int(spectra.candidates[0])
+    score = float(spectra.score[best])
+    if run.best_frame is not None and score <= run.best_frame["score"]:
+        return
+    cand = set(int(c) for c in spectra.candidates)
+    losers = [i for i in np.argsort(spectra.score) if int(i) not in cand]
+    lose = int(losers[len(losers) // 2]) if losers else best
+    run.best_frame = {"frame": frame, "score": score, "freqs": np.array(spectra.freqs),
+                      "win": np.array(spectra.amplitude[best]),
+                      "lose": np.array(spectra.amplitude[lose]),
+                      "win_dir": int(spectra.direction[best]),
+                      "lose_dir": int(spectra.direction[lose])}
+
+
+def _write_video_frame(writer, path, img, out, fps):
+    import cv2
+
+    from diver_follow.draw import draw_spectra, draw_track
+
+    canvas = img.copy() if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    if out.spectra is not None:
+        draw_spectra(canvas, out.spectra, max_lines=150)
+    est = out.estimate
+    draw_track(canvas, est.state, est.x, est.y, np.asarray(est.cov),
+               f"{est.kick_hz:.2f} Hz" if math.isfinite(est.kick_hz) else "")
+    if writer is None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        h, w = canvas.shape[:2]
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps),
+                                 (w, h))
+        if not writer.isOpened():
+            raise OSError(f"{path}: OpenCV cannot write this video")
+    writer.write(canvas)
+    return writer
+
+
+def write_plot(path, run: TrackRun):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([float(r["stamp"]) for r in run.rows]) if run.rows else np.zeros(0)
+    x = np.array([float(r["x"]) if r["x"] != "" else np.nan for r in run.rows])
+    y = np.array([float(r["y"]) if r["y"] != "" else np.nan for r in run.rows])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    ax = axes[0]
+    ax.plot(t, x, label="x (px)")
+    ax.plot(t, y, label="y (px)")
+    states = [r["state"] for r in run.rows]
+    for s, c in (("lost", "orange"), ("searching", "grey")):
+        m = np.array([st == s for st in states])
+        if m.any():
+            ax.fill_between(t, 0, 1, where=m, color=c, alpha=0.15,
+                            transform=ax.get_xaxis_transform(), label=s)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("image position (px)")
+    ax.set_title("tracked diver position")
+    ax.legend(loc="best", fontsize=8)
+    ax = axes[1]
+    bf = run.best_frame
+    if bf is not None:
+        w = 0.4 * (bf["freqs"][1] - bf["freqs"][0]) if bf["freqs"].size > 1 else 0.1
+        ax.bar(bf["freqs"] - w / 2, bf["win"], width=w, color="green",
+               label=f"winning direction {bf['win_dir']}")
+        ax.bar(bf["freqs"] + w / 2, bf["lose"], width=w, color="red",
+               label=f"a losing direction {bf['lose_dir']}")
+        ax.set_title(f"amplitude spectra at frame {bf['frame']} (DC and mirror removed)")
+        ax.legend(fontsize=8)
+    else:
+        ax.set_title("no detection: no spectra to show")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("amplitude")
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -1,0 +1,138 @@
+"""Detector -> tracker glue shared by the nodes and the offline tools (one algorithm,
+two drivers). ROS-free.
+
+``candidates_from_spectra`` is what the tracker node does with each ``diver/spectra``
+message; ``Pipeline`` runs the same detector and tracker objects in one loop without DDS
+(``diver-follow track``), taking the same parameter YAML as the nodes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from diver_follow.params import ParamError, build_config
+from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
+                                  load_reference)
+from diver_follow.tracking import TRACKER_PARAMS, Candidate, DiverTracker, TrackerConfig
+
+MAX_CANDIDATES = 8
+
+
+def candidates_from_spectra(spectra, limit: int = MAX_CANDIDATES) -> list[Candidate]:
+    """The ranked candidates of one spectra result/message as tracker measurements."""
+    out = []
+    for i in np.asarray(spectra.candidates, int)[:limit]:
+        out.append(Candidate(
+            x=float(spectra.centre[i, 0]), y=float(spectra.centre[i, 1]),
+            score=float(spectra.score[i]), direction=int(spectra.direction[i]),
+            velocity=(float(spectra.velocity[i, 0]), float(spectra.velocity[i, 1])),
+            kick_hz=float(spectra.kick_hz[i]),
+            spectrum=np.asarray(spectra.amplitude[i], np.float64),
+            freqs=np.asarray(spectra.freqs, np.float64)))
+    return out
+
+
+def range_proxy_near(spectra, est, previous: float, radius_px: float = 80.0,
+                     smoothing: float = 0.2) -> float:
+    """A quantity that grows as the diver comes closer, for the servo's surge axis.
+
+    The paper (Fig. 8) notes that the low-band amplitude FALLS as the diver comes closer,
+    so the proxy is the inverse square root of the kick-band energy of the candidate
+    nearest the estimate, low-pass filtered. NaN when there is no such candidate.
+    """
+    if not (math.isfinite(est.x) and math.isfinite(est.y)) or len(spectra.candidates) == 0:
+        return previous
+    idx = np.asarray(spectra.candidates, int)
+    d = np.hypot(spectra.centre[idx, 0] - est.x, spectra.centre[idx, 1] - est.y)
+    j = int(np.argmin(d))
+    if d[j] > radius_px:
+        return previous
+    energy = float(spectra.band_energy[idx[j]])
+    if not (math.isfinite(energy) and energy > 0):
+        return previous
+    value = 1.0 / math.sqrt(energy)
+    if not math.isfinite(previous):
+        return value
+    return (1 - smoothing) * previous + smoothing * value
+
+
+def load_node_params(path: str | Path | None, node: str) -> dict[str, Any]:
+    """``ros__parameters`` of one node from a ROS 2 parameter YAML (``{}`` if absent)."""
+    if path is None:
+        return {}
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise ParamError(f"parameter file {str(p)!r} does not exist")
+    try:
+        doc = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ParamError(f"parameter file {str(p)!r} is not valid YAML: {exc}") from None
+    for key in (node, "/" + node, "/**"):
+        block = doc.get(key) if isinstance(doc, dict) else None
+        if isinstance(block, dict) and isinstance(block.get("ros__parameters"), dict):
+            return dict(block["ros__parameters"])
+    return {}
+
+
+def core_values(values: dict[str, Any], specs) -> dict[str, Any]:
+    names = {s.name for s in specs}
+    return {k: v for k, v in values.items() if k in names}
+
+
+@dataclass
+class StepOutput:
+    stamp: float
+    spectra: Any        # SpectraResult or None while bootstrapping
+    estimate: Any       # TrackEstimate
+    range_proxy: float
+
+
+class Pipeline:
+    """Detector + tracker in one loop, as the two nodes run them (without DDS)."""
+
+    def __init__(self, params_file: str | Path | None = None, reference_file: str | None = None,
+                 detector_overrides: dict | None = None, tracker_overrides: dict | None = None):
+        det_vals = core_values(load_node_params(params_file, "detector"), DETECTOR_PARAMS)
+        det_vals.update(detector_overrides or {})
+        trk_vals = core_values(load_node_params(params_file, "tracker"), TRACKER_PARAMS)
+        trk_vals.update(tracker_overrides or {})
+        self.detector_config = build_config(DetectorConfig, DETECTOR_PARAMS, det_vals)
+        self.tracker_config = build_config(TrackerConfig, TRACKER_PARAMS, trk_vals)
+        if reference_file is None:
+            ref_name = load_node_params(params_file, "detector").get("reference_file", "")
+            reference_file = ref_name or str(default_reference_file())
+        self.reference = load_reference(reference_file)
+        self.detector = DirectionalDetector(self.detector_config, reference=self.reference)
+        self.tracker = DiverTracker(self.tracker_config)
+        self.range_proxy = math.nan
+
+    def step(self, luminance: np.ndarray, stamp: float) -> StepOutput:
+        size = (int(luminance.shape[1]), int(luminance.shape[0]))
+        result = self.detector.process(luminance, stamp)
+        if result is None:
+            # Bootstrapping: the detector node publishes nothing yet, so the tracker node
+            # sees nothing either; report the tracker's current (searching) estimate.
+            return StepOutput(stamp, None, self.tracker.predict_to(stamp), self.range_proxy)
+        est = self.tracker.step(stamp, candidates_from_spectra(result), size)
+        self.range_proxy = range_proxy_near(result, est, self.range_proxy)
+        return StepOutput(stamp, result, est, self.range_proxy)
+
+
+def default_reference_file() -> Path:
+    """config/reference_spectrum.yaml: from the installed share dir, else the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        p = Path(get_package_share_directory("diver_follow")) / "config"
+        if (p / "reference_spectrum.yaml").is_file():
+            return p / "reference_spectrum.yaml"
+    except Exception:  # no ament index (plain source checkout): use the source tree
+        pass
+    return Path(__file__).resolve().parent.parent / "config" / "reference_spectrum.yaml"

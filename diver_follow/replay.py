@@ -1,0 +1,291 @@
+"""Bag replay and recording over rclpy, through rosbags (there is no ``ros2 bag`` here).
+
+``BagPlayer`` publishes a bag's topics with their recorded QoS and timing (rate factor,
+start offset, loop) and ``/clock`` (so nodes with ``use_sim_time`` run on bag time).
+Messages go out as the recorded CDR bytes (no deserialisation), except that with
+``decompress`` a ``CompressedImage`` topic is also published as ``sensor_msgs/Image``
+(bgr8) on the topic without ``/compressed``, the shape of a live camera.
+
+``TopicRecorder`` subscribes to topics (raw CDR) and writes them to an MCAP bag; counts
+are reported at the end, and the bag is closed cleanly on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+
+from diver_follow.bags import BagError, open_reader
+
+
+def msg_class(msgtype: str):
+    """'sensor_msgs/msg/Image' -> the rclpy class (ImportError with the name if absent)."""
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def qos_from_offered(text: str | None) -> QoSProfile:
+    """The first profile of a bag's ``offered_qos_profiles`` (YAML) as a QoSProfile."""
+    default = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    if not text:
+        return default
+    try:
+        import yaml
+
+        profiles = yaml.safe_load(text)
+        if isinstance(profiles, dict):
+            profiles = [profiles]
+        p = profiles[0]
+    except Exception:  # unreadable QoS metadata: the reliable default is the safe choice
+        return default
+
+    rel = _policy(p.get("reliability"), _REL, ReliabilityPolicy.RELIABLE)
+    dur = _policy(p.get("durability"), _DUR, DurabilityPolicy.VOLATILE)
+    depth = int(p.get("depth", 10) or 10)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(depth, 1), reliability=rel,
+                      durability=dur)
+
+
+# rosbag2 writes policies as names (Iron and later) or as the rmw enum numbers (older)
+_REL = {"reliable": ReliabilityPolicy.RELIABLE, 1: ReliabilityPolicy.RELIABLE,
+        "best_effort": ReliabilityPolicy.BEST_EFFORT, 2: ReliabilityPolicy.BEST_EFFORT}
+_DUR = {"transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
+        1: DurabilityPolicy.TRANSIENT_LOCAL, "volatile": DurabilityPolicy.VOLATILE,
+        2: DurabilityPolicy.VOLATILE}
+
+
+def _policy(value, table, fallback):
+    key = value.strip().lower() if isinstance(value, str) else value
+    return table.get(key, fallback)
+
+
+@dataclass
+class PlayStats:
+    published: dict
+    loops: int = 0
+    wall_s: float = 0.0
+    bag_s: float = 0.0
+
+
+class BagPlayer(Node):
+    """Publishes a bag. ``play()`` blocks (call it from a thread to spin other nodes)."""
+
+    def __init__(self, bag: str | Path, rate: float = 1.0, start: float = 0.0,
+                 loop: bool = False, clock: bool = True, topics=None, decompress=False,
+                 on_image_sent=None, **kwargs):
+        super().__init__("bag_player", **kwargs)
+        self.on_image_sent = on_image_sent  # on_image_sent(image_msg) after each decompressed
+        if not rate > 0:
+            raise BagError(f"--rate must be positive, got {rate}")
+        self.bag = Path(bag)
+        self.rate, self.start, self.loop = float(rate), float(start), bool(loop)
+        self.decompress = decompress
+        self.stop_event = threading.Event()
+        self._reader_cm = open_reader(self.bag)
+        reader = self._reader_cm.__enter__()
+        self.reader = reader
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        if not conns:
+            names = ", ".join(sorted({c.topic for c in reader.connections}))
+            raise BagError(f"{self.bag}: none of the topics {topics} in the bag ({names})")
+        self.connections = conns
+        self.pubs = {}
+        self.raw_pubs = {}
+        for c in conns:
+            cls = msg_class(c.msgtype)
+            qos = qos_from_offered(_offered(c))
+            self.pubs[c.id] = self.create_publisher(cls, c.topic, qos)
+            if decompress and c.msgtype == "sensor_msgs/msg/CompressedImage":
+                from sensor_msgs.msg import Image
+
+                raw_topic = c.topic[: -len("/compressed")] if c.topic.endswith(
+                    "/compressed") else c.topic + "/raw"
+                self.raw_pubs[c.id] = self.create_publisher(Image, raw_topic,
+                                                            qos_profile_sensor_data)
+        self.clock_pub = None
+        if clock:
+            from rosgraph_msgs.msg import Clock
+
+            self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.stats = PlayStats(published={c.topic: 0 for c in conns})
+
+    def close(self):
+        if self._reader_cm is not None:
+            self._reader_cm.__exit__(None, None, None)
+            self._reader_cm = None
+
+    def _publish_clock(self, t_ns: int):
+        if self.clock_pub is None:
+            return
+        from builtin_interfaces.msg import Time
+        from rosgraph_msgs.msg import Clock
+
+        self.clock_pub.publish(Clock(clock=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9)))
+
+    def play(self) -> PlayStats:
+        t_wall0 = time.monotonic()
+        while True:
+            self._play_once()
+            if not self.loop or self.stop_event.is_set():
+                break
+            self.stats.loops += 1
+        self.stats.wall_s = time.monotonic() - t_wall0
+        return self.stats
+
+    def _play_once(self):
+        from diver_follow.bags import TYPESTORE
+
+        r = self.reader
+        t_first = r.start_time + int(self.start * 1e9)
+        wall0 = time.monotonic()
+        last_t = t_first
+        for conn, t_ns, raw in r.messages(connections=self.connections, start=t_first):
+            if self.stop_event.is_set():
+                return
+            due = wall0 + (t_ns - t_first) * 1e-9 / self.rate
+            while True:
+                delay = due - time.monotonic()
+                if delay <= 0 or self.stop_event.is_set():
+                    break
+                time.sleep(min(delay, 0.05))
+            self._publish_clock(t_ns)
+            self.pubs[conn.id].publish(bytes(raw))
+            self.stats.published[conn.topic] += 1
+            if conn.id in self.raw_pubs:
+                self._publish_decompressed(conn, raw, TYPESTORE)
+            last_t = t_ns
+        self.stats.bag_s += (last_t - t_first) * 1e-9
+
+    def _publish_decompressed(self, conn, raw, typestore):
+        from diver_follow import image as im
+
+        msg = typestore.deserialize_cdr(bytes(raw), conn.msgtype)
+        try:
+            bgr = im.compressed_to_numpy(msg)
+        except im.ImageFormatError as exc:
+            self.get_logger().warning(f"{conn.topic}: frame not decoded: {exc}",
+                                      throttle_duration_sec=2.0)
+            return
+        from diver_follow.nodes.common import header_at
+
+        h = msg.header
+        header = header_at(h.stamp.sec + h.stamp.nanosec * 1e-9, h.frame_id)
+        out = im.numpy_to_image(bgr, "bgr8", header=header)
+        self.raw_pubs[conn.id].publish(out)
+        if self.on_image_sent is not None:
+            self.on_image_sent(out)
+
+
+def _offered(conn) -> str | None:
+    ext = getattr(conn, "ext", None)
+    return getattr(ext, "offered_qos_profiles", None)
+
+
+class TopicRecorder(Node):
+    """Records topics (raw CDR) into an MCAP bag via ``bags.BagRecorder``."""
+
+    def __init__(self, out: str | Path, topics: dict[str, str], qos=None, on_message=None,
+                 **kwargs):
+        super().__init__("bag_recorder", **kwargs)
+        self.on_message = on_message  # called as on_message(topic, cdr_bytes) after writing
+        from diver_follow.bags import BagRecorder
+
+        self.recorder = BagRecorder(out, topics)
+        self.lock = threading.Lock()
+        self.subs = []
+        self.closed = False
+        for topic, msgtype in topics.items():
+            cls = msg_class(msgtype)
+            self.subs.append(self.create_subscription(
+                cls, topic, self._cb(topic), qos or qos_profile_sensor_data, raw=True))
+
+    def _cb(self, topic):
+        def on_msg(data: bytes):
+            t = self.get_clock().now().nanoseconds
+            with self.lock:
+                if not self.closed:
+                    self.recorder.write_raw(topic, t, data)
+            if self.on_message is not None:
+                self.on_message(topic, data)
+        return on_msg
+
+    def close(self) -> dict:
+        with self.lock:
+            if self.closed:
+                return self.counts
+            self.closed = True
+            self.counts = self.recorder.close()
+        return self.counts
+
+
+def replay_main(a) -> int:
+    import rclpy
+
+    rclpy.init()
+    player = None
+    try:
+        player = BagPlayer(a.bag, rate=a.rate, start=a.start, loop=a.loop,
+                           clock=not a.no_clock, topics=a.topics, decompress=a.decompress)
+        print(f"replaying {a.bag} at x{a.rate:g}: "
+              + ", ".join(c.topic for c in player.connections))
+        signal.signal(signal.SIGTERM, lambda *_: player.stop_event.set())
+        try:
+            stats = player.play()
+        except KeyboardInterrupt:
+            player.stop_event.set()
+            stats = player.stats
+        for topic, n in stats.published.items():
+            print(f"  {topic}: {n} messages")
+        return 0
+    finally:
+        if player is not None:
+            player.close()
+            player.destroy_node()
+        rclpy.try_shutdown()
+
+
+def record_main(a) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    rclpy.init()
+    probe = rclpy.create_node("bag_recorder_probe")
+    types: dict[str, str] = {}
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and len(types) < len(a.topics):
+        for name, tys in probe.get_topic_names_and_types():
+            if name in a.topics and tys:
+                types[name] = tys[0]
+        time.sleep(0.1)
+    probe.destroy_node()
+    missing = [t for t in a.topics if t not in types]
+    if missing:
+        rclpy.try_shutdown()
+        raise BagError(f"no publisher found for {', '.join(missing)} within 5 s (the recorder "
+                       "needs the message type)")
+    rec = TopicRecorder(a.out, types)
+    ex = SingleThreadedExecutor()
+    ex.add_node(rec)
+    print(f"recording {', '.join(types)} to {a.out} (Ctrl-C to stop)")
+    t0 = time.monotonic()
+    try:
+        while rclpy.ok() and (a.duration is None or time.monotonic() - t0 < a.duration):
+            ex.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        counts = rec.close()
+        rec.destroy_node()
+        rclpy.try_shutdown()
+    for t, n in counts.items():
+        print(f"  {t}: {n} messages")
+    print(f"bag closed: {a.out}")
+    return 0

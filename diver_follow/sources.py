@@ -1,0 +1,102 @@
+"""Frame sources for the offline tools: a rosbag2 folder, a video file, a folder of images.
+
+Every source yields ``(index, stamp_seconds, bgr_or_gray_uint8)``; errors are
+``SourceError`` with a message a user can act on (never a traceback).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
+VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
+
+
+class SourceError(RuntimeError):
+    """A source cannot be read; the message says which and why."""
+
+
+@dataclass
+class Source:
+    path: Path
+    kind: str              # "bag" | "video" | "images"
+    fps: float | None      # nominal rate where the source has one
+    topic: str | None = None
+
+    def frames(self) -> Iterator[tuple[int, float, np.ndarray]]:
+        if self.kind == "bag":
+            return self._bag_frames()
+        if self.kind == "video":
+            return self._video_frames()
+        return self._image_frames()
+
+    def _bag_frames(self):
+        from diver_follow.bags import BagError, iter_images
+
+        try:
+            for i, (stamp, img, _enc) in enumerate(iter_images(self.path, self.topic)):
+                yield i, float(stamp), img
+        except BagError as exc:
+            raise SourceError(str(exc)) from None
+
+    def _video_frames(self):
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            raise SourceError(f"{self.path}: OpenCV cannot open this video")
+        fps = self.fps or cap.get(cv2.CAP_PROP_FPS) or 0.0
+        if not fps or fps <= 0 or not np.isfinite(fps):
+            cap.release()
+            raise SourceError(f"{self.path}: the video has no frame rate; pass --fps")
+        i = 0
+        try:
+            while True:
+                ok, frame = cap.read()
+                if not ok:
+                    break
+                yield i, i / fps, frame
+                i += 1
+        finally:
+            cap.release()
+        if i == 0:
+            raise SourceError(f"{self.path}: no frame could be decoded")
+
+    def _image_frames(self):
+        files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_EXTS)
+        if not files:
+            raise SourceError(f"{self.path}: no images ({', '.join(IMAGE_EXTS)}) in this folder")
+        if not self.fps:
+            raise SourceError(f"{self.path}: a folder of images has no frame rate; pass --fps")
+        for i, f in enumerate(files):
+            img = cv2.imread(str(f), cv2.IMREAD_COLOR)
+            if img is None:
+                raise SourceError(f"{f}: not a readable image")
+            yield i, i / self.fps, img
+
+
+def open_source(path: str | Path, fps: float | None = None, topic: str | None = None) -> Source:
+    p = Path(path)
+    if not p.exists():
+        raise SourceError(f"{p}: no such file or folder")
+    if fps is not None and not (fps > 0 and np.isfinite(fps)):
+        raise SourceError(f"--fps must be a positive number, got {fps}")
+    if p.is_dir():
+        if (p / "metadata.yaml").is_file() or any(p.glob("*.mcap")) or any(p.glob("*.db3")):
+            return Source(p, "bag", fps, topic)
+        return Source(p, "images", fps)
+    if p.suffix.lower() == ".mcap":
+        return Source(p, "bag", fps, topic)
+    if p.suffix.lower() in VIDEO_EXTS:
+        return Source(p, "video", fps)
+    raise SourceError(f"{p}: not a rosbag2 folder, a video ({', '.join(VIDEO_EXTS)}) or a "
+                      "folder of images")
+
+
+def to_luminance(img: np.ndarray) -> np.ndarray:
+    if img.ndim == 2:
+        return img
+    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)

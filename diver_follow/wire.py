@@ -1,0 +1,267 @@
+"""The one place that knows the message layouts (standard ROS 2 types only, no custom .msg).
+
+``diver/spectra`` is a ``sensor_msgs/PointCloud2``: one point per directional operator,
+carrying the source frame's header. Why PointCloud2: it is the standard message that holds
+a header plus a table of named, typed columns of any width (``PointField.count`` lets one
+column hold a whole amplitude spectrum), every ROS tool can echo, record and replay it, and
+its ``x``/``y`` columns put the operators where RViz can show them. Columns (FLOAT32 unless
+noted):
+
+    x, y            newest subwindow centre, source-image pixels
+    z               detection score (higher = more diver-like)
+    start_x/_y      trajectory start in the current window (oldest sample), pixels
+    end_x/_y        trajectory end (newest sample), pixels
+    vx, vy          unit image-motion vector of the direction ((0, 0): toward/away)
+    direction       INT32, index of the direction in the detector's direction set
+    rank            INT32, 0 = best candidate, 1 = second, ...; -1 = not a candidate
+    band_energy     energy in the kick band
+    ratio           kick-band energy / higher-band energy
+    similarity      Bhattacharyya coefficient to the reference spectrum, 0..1
+    kick_hz         frequency of the in-band peak, Hz
+    freq0, freq_step  bin k of ``amplitude`` is at freq0 + k * freq_step Hz
+    frame_rate      measured input frame rate, Hz
+    image_w, image_h  source image size, pixels
+    amplitude       FLOAT32 x F (count = F): the amplitude spectrum, DC and mirror removed
+
+``diver/track`` is a ``diagnostic_msgs/DiagnosticArray`` with the spectra's header and one
+``DiagnosticStatus`` named ``diver_track`` whose ``message`` is the track state
+(searching | tracking | lost) and whose key/values are numbers: x, y, cov_xx, cov_xy,
+cov_yy, vx, vy, confidence, kick_hz, direction, coasting (0/1), time_since_update,
+image_w, image_h, range_proxy. Any user can ``echo`` it; the servo reads it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+_F32, _I32 = 7, 5  # sensor_msgs/PointField FLOAT32, INT32
+
+SCALAR_FIELDS = [
+    ("x", _F32), ("y", _F32), ("z", _F32),
+    ("start_x", _F32), ("start_y", _F32), ("end_x", _F32), ("end_y", _F32),
+    ("vx", _F32), ("vy", _F32),
+    ("direction", _I32), ("rank", _I32),
+    ("band_energy", _F32), ("ratio", _F32), ("similarity", _F32), ("kick_hz", _F32),
+    ("freq0", _F32), ("freq_step", _F32), ("frame_rate", _F32),
+    ("image_w", _F32), ("image_h", _F32),
+]
+
+
+class WireError(ValueError):
+    """A message does not have the layout this module writes."""
+
+
+def _dtype(n_bins: int) -> np.dtype:
+    names = [n for n, _ in SCALAR_FIELDS] + ["amplitude"]
+    formats = ["<f4" if t == _F32 else "<i4" for _, t in SCALAR_FIELDS]
+    formats.append(("<f4", (n_bins,)) if n_bins else "<f4")
+    return np.dtype({"names": names, "formats": formats})
+
+
+def encode_spectra(result, header, msg_cls=None, field_cls=None):
+    """A detector result (``spectra.SpectraResult``) as a PointCloud2 with ``header``."""
+    if msg_cls is None:
+        from sensor_msgs.msg import PointCloud2, PointField
+
+        msg_cls, field_cls = PointCloud2, PointField
+    freqs = np.asarray(result.freqs, np.float64)
+    n_bins = int(freqs.size)
+    if n_bins >= 2:
+        step = float(freqs[1] - freqs[0])
+        if not np.allclose(np.diff(freqs), step, rtol=1e-4, atol=1e-6):
+            raise WireError("freqs: bins are not uniformly spaced")
+    else:
+        step = 0.0
+    f0 = float(freqs[0]) if n_bins else 0.0
+    k = int(len(result.direction))
+    dt = _dtype(max(n_bins, 1))
+    rec = np.zeros(k, dtype=dt)
+    centre = np.asarray(result.centre, np.float32).reshape(k, 2)
+    start = np.asarray(result.start, np.float32).reshape(k, 2)
+    end = np.asarray(result.end, np.float32).reshape(k, 2)
+    vel = np.asarray(result.velocity, np.float32).reshape(k, 2)
+    rec["x"], rec["y"] = centre[:, 0], centre[:, 1]
+    rec["z"] = result.score
+    rec["start_x"], rec["start_y"] = start[:, 0], start[:, 1]
+    rec["end_x"], rec["end_y"] = end[:, 0], end[:, 1]
+    rec["vx"], rec["vy"] = vel[:, 0], vel[:, 1]
+    rec["direction"] = result.direction
+    rank = np.full(k, -1, np.int32)
+    cands = np.asarray(result.candidates, np.int64)
+    rank[cands] = np.arange(cands.size, dtype=np.int32)
+    rec["rank"] = rank
+    for name in ("band_energy", "ratio", "similarity", "kick_hz"):
+        rec[name] = getattr(result, name)
+    rec["freq0"], rec["freq_step"] = f0, step
+    rec["frame_rate"] = float(result.frame_rate)
+    rec["image_w"], rec["image_h"] = float(result.image_size[0]), float(result.image_size[1])
+    if n_bins:
+        rec["amplitude"] = np.asarray(result.amplitude, np.float32).reshape(k, n_bins)
+    msg = msg_cls()
+    msg.header = header
+    msg.height, msg.width = 1, k
+    fields = []
+    for name in dt.names:
+        off = dt.fields[name][1]
+        if name == "amplitude":
+            fields.append(field_cls(name=name, offset=off, datatype=_F32, count=n_bins))
+        else:
+            ftype = dict(SCALAR_FIELDS)[name]
+            fields.append(field_cls(name=name, offset=off, datatype=ftype, count=1))
+    msg.fields = fields
+    msg.is_bigendian = False
+    msg.point_step = dt.itemsize
+    msg.row_step = dt.itemsize * k
+    msg.is_dense = True
+    msg.data = rec.tobytes()
+    return msg
+
+
+@dataclass
+class DecodedSpectra:
+    """What a consumer recovers from ``diver/spectra`` alone (same names as SpectraResult)."""
+
+    stamp: float
+    image_size: tuple
+    freqs: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    centre: np.ndarray
+    direction: np.ndarray
+    velocity: np.ndarray
+    amplitude: np.ndarray
+    band_energy: np.ndarray
+    ratio: np.ndarray
+    similarity: np.ndarray
+    kick_hz: np.ndarray
+    score: np.ndarray
+    candidates: np.ndarray
+    frame_rate: float
+    status: str = "ok"
+
+
+def stamp_to_sec(stamp) -> float:
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def decode_spectra(msg) -> DecodedSpectra:
+    names = {f.name: f for f in msg.fields}
+    missing = [n for n, _ in SCALAR_FIELDS if n not in names] + (
+        [] if "amplitude" in names else ["amplitude"])
+    if missing:
+        raise WireError(f"fields: not a diver/spectra cloud, missing {', '.join(missing)}")
+    n_bins = int(names["amplitude"].count)
+    k = int(msg.width) * int(msg.height)
+    dt = _dtype(max(n_bins, 1))
+    if int(msg.point_step) != dt.itemsize:
+        raise WireError(f"point_step: {msg.point_step}, expected {dt.itemsize} for {n_bins} bins")
+    for name in dt.names:
+        if int(names[name].offset) != dt.fields[name][1]:
+            raise WireError(f"fields: {name} at offset {names[name].offset}, expected "
+                            f"{dt.fields[name][1]}")
+    buf = np.frombuffer(msg.data, np.uint8)
+    if buf.size != k * dt.itemsize:
+        raise WireError(f"data: {buf.size} bytes, expected {k} points x {dt.itemsize}")
+    rec = buf.view(dt)
+    if k:
+        f0, step = float(rec["freq0"][0]), float(rec["freq_step"][0])
+        rate = float(rec["frame_rate"][0])
+        size = (int(rec["image_w"][0]), int(rec["image_h"][0]))
+    else:
+        f0 = step = rate = 0.0
+        size = (0, 0)
+    freqs = (f0 + step * np.arange(n_bins)).astype(np.float32)
+    rank = rec["rank"]
+    order = np.flatnonzero(rank >= 0)
+    cands = order[np.argsort(rank[order], kind="stable")].astype(np.int32)
+    amp = rec["amplitude"].reshape(k, n_bins) if n_bins else np.zeros((k, 0), np.float32)
+
+    def pair(a, b):
+        return np.stack([rec[a], rec[b]], axis=1).astype(np.float32)
+
+    return DecodedSpectra(
+        stamp=stamp_to_sec(msg.header.stamp), image_size=size, freqs=freqs,
+        start=pair("start_x", "start_y"), end=pair("end_x", "end_y"), centre=pair("x", "y"),
+        direction=rec["direction"].astype(np.int32), velocity=pair("vx", "vy"),
+        amplitude=np.array(amp, np.float32), band_energy=rec["band_energy"].copy(),
+        ratio=rec["ratio"].copy(), similarity=rec["similarity"].copy(),
+        kick_hz=rec["kick_hz"].copy(), score=rec["z"].copy(), candidates=cands,
+        frame_rate=rate)
+
+
+# ---------------------------------------------------------------------------- track
+TRACK_KEYS = ("x", "y", "cov_xx", "cov_xy", "cov_yy", "vx", "vy", "confidence", "kick_hz",
+              "direction", "coasting", "time_since_update", "image_w", "image_h",
+              "range_proxy")
+TRACK_STATES = ("searching", "tracking", "lost")
+
+
+@dataclass(frozen=True)
+class TrackMessage:
+    stamp: float
+    state: str
+    x: float
+    y: float
+    cov_xx: float
+    cov_xy: float
+    cov_yy: float
+    vx: float
+    vy: float
+    confidence: float
+    kick_hz: float
+    direction: int
+    coasting: bool
+    time_since_update: float
+    image_w: float
+    image_h: float
+    range_proxy: float
+
+
+def encode_track(values: dict, state: str, header, hardware_id: str = "camera"):
+    """``values`` has the TRACK_KEYS (missing ones are NaN); returns a DiagnosticArray."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    if state not in TRACK_STATES:
+        raise WireError(f"state: {state!r} is not one of {TRACK_STATES}")
+    level = {"tracking": DiagnosticStatus.OK, "lost": DiagnosticStatus.WARN,
+             "searching": DiagnosticStatus.OK}[state]
+    st = DiagnosticStatus(level=level, name="diver_track", message=state,
+                          hardware_id=hardware_id)
+    st.values = [KeyValue(key=k, value=_num(values.get(k, math.nan))) for k in TRACK_KEYS]
+    arr = DiagnosticArray()
+    arr.header = header
+    arr.status = [st]
+    return arr
+
+
+def _num(v) -> str:
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    return repr(float(v))
+
+
+def decode_track(msg) -> TrackMessage:
+    sts = [s for s in msg.status if s.name == "diver_track"]
+    if not sts:
+        raise WireError("status: no 'diver_track' entry")
+    st = sts[0]
+    if st.message not in TRACK_STATES:
+        raise WireError(f"message: unknown track state {st.message!r}")
+    vals = {}
+    for kv in st.values:
+        if kv.key in TRACK_KEYS:
+            try:
+                vals[kv.key] = float(kv.value)
+            except ValueError:
+                raise WireError(f"values: {kv.key}={kv.value!r} is not a number") from None
+    for k in TRACK_KEYS:
+        vals.setdefault(k, math.nan)
+    d = vals["direction"]
+    return TrackMessage(stamp=stamp_to_sec(msg.header.stamp), state=st.message,
+                        direction=int(d) if math.isfinite(d) else -1,
+                        coasting=bool(vals["coasting"] == 1.0),
+                        **{k: vals[k] for k in TRACK_KEYS if k not in ("direction",
+                                                                        "coasting")})

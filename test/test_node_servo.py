@@ -1,0 +1,129 @@
+"""Servo node on real rclpy: estimates in, commands out; watchdog, enable, live gains."""
+
+import math
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_srvs.srv import SetBool  # noqa: E402
+
+from diver_follow import wire  # noqa: E402
+from diver_follow.nodes.common import STREAM_QOS, header_at  # noqa: E402
+from diver_follow.nodes.servo import ServoNode  # noqa: E402
+
+
+def track_msg(stamp, state="tracking", x=600.0, y=288.0):
+    vals = dict(x=x, y=y, cov_xx=4.0, cov_xy=0.0, cov_yy=4.0, vx=0.0, vy=0.0,
+                confidence=0.9, kick_hz=1.5, direction=3, coasting=False,
+                time_since_update=0.0, image_w=768.0, image_h=576.0, range_proxy=math.nan)
+    return wire.encode_track(vals, state, header_at(stamp, "camera"))
+
+
+class Harness:
+    def __init__(self, ctx, executor, enabled=True, extra=None):
+        ovr = [Parameter("enabled_at_start", value=enabled),
+               Parameter("stale_timeout", value=0.3), Parameter("ramp_down_time", value=0.2),
+               Parameter("rate", value=50.0)]
+        ovr += [Parameter(k, value=v) for k, v in (extra or {}).items()]
+        self.servo = ServoNode(context=ctx, parameter_overrides=ovr)
+        self.io = Node("servo_test_io", context=ctx)
+        self.pub = self.io.create_publisher(DiagnosticArray, "diver/track", STREAM_QOS)
+        self.cmds = []
+        self.io.create_subscription(WrenchStamped, "cmd_thrust", self.cmds.append, 10)
+        self.cli = self.io.create_client(SetBool, "/servo/enable")
+        executor.add_node(self.servo)
+        executor.add_node(self.io)
+        self.ex = executor
+
+    def yaw(self, c):
+        return c.wrench.torque.z
+
+
+def test_estimates_in_commands_out_with_stamps(ros_context, executor, spin):
+    h = Harness(ros_context, executor)
+    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
+    t0 = h.servo.get_clock().now().nanoseconds * 1e-9
+    for k in range(10):
+        h.pub.publish(track_msg(t0 + 0.05 * k))
+        spin(executor, lambda: False, 0.05)
+    stamped = [c for c in h.cmds if c.header.frame_id == "base_link"
+               and abs(wire.stamp_to_sec(c.header.stamp) - (t0 + 0.45)) < 1e-6]
+    assert stamped, "a command carries the estimate's stamp"
+    # diver right of centre -> turn right (negative torque.z with the default signs)
+    assert h.yaw(h.cmds[-1]) < -0.01
+    for c in h.cmds:
+        for v in (c.wrench.force.x, c.wrench.force.z, c.wrench.torque.y, c.wrench.torque.z):
+            assert math.isfinite(v) and -1.0 <= v <= 1.0
+
+
+def test_silence_ramps_to_zero_within_stale_timeout(ros_context, executor, spin):
+    h = Harness(ros_context, executor)
+    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
+    t0 = h.servo.get_clock().now().nanoseconds * 1e-9
+    for k in range(10):
+        h.pub.publish(track_msg(t0 + 0.05 * k))
+        spin(executor, lambda: False, 0.05)
+    assert abs(h.yaw(h.cmds[-1])) > 0.01
+    n = len(h.cmds)
+    # stale_timeout 0.3 + ramp 0.2 + one period (0.02): zero by then, and it stays zero
+    spin(executor, lambda: False, 0.3 + 0.2 + 0.1)
+    spin(executor, lambda: False, 0.3)
+    later = h.cmds[n:]
+    assert later and all(h.yaw(c) == 0.0 for c in later[-5:])
+    assert h.servo.last_command.mode != "active"
+
+
+def test_lost_state_means_zero(ros_context, executor, spin):
+    h = Harness(ros_context, executor)
+    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
+    t0 = h.servo.get_clock().now().nanoseconds * 1e-9
+    for k in range(30):
+        state = "tracking" if k < 10 else "lost"
+        h.pub.publish(track_msg(t0 + 0.05 * k, state=state))
+        spin(executor, lambda: False, 0.05)
+    assert h.yaw(h.cmds[-1]) == 0.0
+
+
+def test_disabled_publishes_zeros_and_service_enables(ros_context, executor, spin):
+    h = Harness(ros_context, executor, enabled=False)
+    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
+    t0 = h.servo.get_clock().now().nanoseconds * 1e-9
+    for k in range(5):
+        h.pub.publish(track_msg(t0 + 0.05 * k))
+        spin(executor, lambda: False, 0.05)
+    assert h.cmds and all(h.yaw(c) == 0.0 for c in h.cmds)
+    assert h.cli.wait_for_service(timeout_sec=5)
+    fut = h.cli.call_async(SetBool.Request(data=True))
+    assert spin(executor, fut.done, 5) and fut.result().success
+    for k in range(5, 15):
+        h.pub.publish(track_msg(t0 + 0.05 * k))
+        spin(executor, lambda: False, 0.05)
+    assert h.yaw(h.cmds[-1]) < -0.01
+
+
+def test_bad_gain_rejected_good_gain_live(ros_context, executor, spin):
+    h = Harness(ros_context, executor)
+    r = h.servo.set_parameters([Parameter("yaw_kp", value=-1.0)])[0]
+    assert not r.successful and "yaw_kp" in r.reason
+    r = h.servo.set_parameters_atomically([Parameter("yaw_u_min", value=0.5),
+                                           Parameter("yaw_u_max", value=0.1)])
+    assert not r.successful and r.reason
+    r = h.servo.set_parameters([Parameter("yaw_kp", value=0.9)])[0]
+    assert r.successful and h.servo.ctl.config.yaw_kp == 0.9
+
+
+def test_malformed_track_is_skipped(ros_context, executor, spin):
+    h = Harness(ros_context, executor)
+    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
+    bad = DiagnosticArray()
+    h.pub.publish(bad)
+    msg = track_msg(1.0)
+    msg.status[0].values[0].value = "not-a-number"
+    h.pub.publish(msg)
+    assert spin(executor, lambda: h.servo.bad_tracks >= 2, 3)
+    assert all(math.isfinite(c.wrench.torque.z) for c in h.cmds)
