@@ -296,9 +296,16 @@ class ParamBinding:
 
 def yaml_block(node_name: str, specs: Sequence[ParamSpec]) -> str:
     """The YAML text for one node of config/diver_follow.yaml (a comment on every key)."""
+    import textwrap
+
     lines = [f"{node_name}:", "  ros__parameters:"]
     for s in specs:
-        lines.append(f"    # {s.describe()}")
+        text = s.describe().replace(f"default: {s.default!r}",
+                                    f"default: {_yaml_scalar(s.default)}")
+        if s.read_only:
+            text += "; read-only (start-up only)"
+        lines += textwrap.wrap(text, width=95, initial_indent="    # ",
+                               subsequent_indent="    #   ")
         lines.append(f"    {s.name}: {_yaml_scalar(s.default)}")
     return "\n".join(lines) + "\n"
 

@@ -29,26 +29,6 @@ from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDe
                                   load_reference)
 
 
-class DetectorNodeConfig:
-    input: str
-    queue_depth: int
-    publish_debug_image: bool
-    reference_file: str
-
-
-def default_reference_file() -> Path:
-    """config/reference_spectrum.yaml from the installed share dir, else the source tree."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        p = Path(get_package_share_directory("diver_follow")) / "config"
-        if (p / "reference_spectrum.yaml").is_file():
-            return p / "reference_spectrum.yaml"
-    except Exception:  # not installed with an ament index: fall back to the source tree
-        pass
-    return Path(__file__).resolve().parents[2] / "config" / "reference_spectrum.yaml"
-
-
 class DetectorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("detector", **kwargs)
@@ -169,8 +149,10 @@ class DetectorNode(Node):
     def _say_status(self, status: str):
         self.last_status = status
         if status != self._said_status:
-            log = self.get_logger().info if status == "ok" else self.get_logger().warning
-            log(f"detector status: {status}")
+            if status == "ok":
+                self.get_logger().info("detector status: ok")
+            else:
+                self.get_logger().warning(f"detector status: {status}")
             self._said_status = status
 
     def _publish_debug(self, msg, result):

@@ -105,9 +105,8 @@ class TrackerNode(Node):
         self._publish(est, header_at(t, self._frame_id))
 
     def _publish(self, est, header):
-        for w in self.tracker.warnings:
+        for w in self.tracker.drain_warnings():
             self.get_logger().warning(f"track: {w}")
-        self.tracker.warnings.clear()
         if self.last is not None and est.state != self.last.state:
             self.get_logger().info(f"track state {self.last.state} -> {est.state}")
         self.last = est

@@ -1,0 +1,146 @@
+"""What the demo prints: the nodes' recorded outputs scored against the bag's ground truth,
+plus the annotated video and the plot built from those recorded outputs (not recomputed)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from diver_follow import wire
+from diver_follow.bags import iter_images, read_messages, read_truth
+from diver_follow.evaluate import evaluate, format_report
+from diver_follow.offline import TrackRun, write_csv, write_plot
+
+
+def _ns(stamp_sec: float) -> int:
+    return int(round(stamp_sec * 1e9))
+
+
+def recorded_tracks(rec_path) -> dict[int, wire.TrackMessage]:
+    """Header stamp (ns) -> the first track message the tracker sent for that frame."""
+    out = {}
+    for _, msg in read_messages(rec_path, "/diver/track"):
+        try:
+            t = wire.decode_track(msg)
+        except wire.WireError:
+            continue
+        out.setdefault(_ns(t.stamp), t)
+    return out
+
+
+def rows_from_tracks(frame_stamps: list[float], tracks: dict[int, wire.TrackMessage]):
+    rows = []
+    for i, s in enumerate(frame_stamps):
+        t = tracks.get(_ns(s))
+        has = t is not None and t.state != "searching" and math.isfinite(t.x)
+        rows.append({
+            "frame": i, "stamp": f"{s:.6f}", "state": t.state if t else "searching",
+            "x": f"{t.x:.2f}" if has else "", "y": f"{t.y:.2f}" if has else "",
+            "confidence": f"{t.confidence:.3f}" if has else "",
+            "direction": t.direction if has and t.direction >= 0 else ""})
+    return rows
+
+
+def best_spectra(rec_path):
+    best = None
+    for _, msg in read_messages(rec_path, "/diver/spectra"):
+        try:
+            s = wire.decode_spectra(msg)
+        except wire.WireError:
+            continue
+        if len(s.candidates) == 0:
+            continue
+        b = int(s.candidates[0])
+        if best is None or float(s.score[b]) > best[0]:
+            best = (float(s.score[b]), s)
+    return None if best is None else best[1]
+
+
+def thrust_summary(rec_path) -> dict:
+    vals = {"surge": [], "heave": [], "pitch": [], "yaw": []}
+    for _, msg in read_messages(rec_path, "/cmd_thrust"):
+        w = msg.wrench
+        for k, v in (("surge", w.force.x), ("heave", w.force.z), ("pitch", w.torque.y),
+                     ("yaw", w.torque.z)):
+            vals[k].append(float(v))
+    out = {}
+    for k, v in vals.items():
+        a = np.asarray(v)
+        out[k] = (float(a.min()), float(a.max()), int(np.count_nonzero(a))) if a.size else None
+    out["n"] = len(vals["yaw"])
+    out["all_finite"] = bool(all(np.all(np.isfinite(v)) for v in vals.values()))
+    return out
+
+
+def analyse(bag, rec_path, out_dir) -> dict:
+    out_dir = Path(out_dir)
+    truth = read_truth(bag)          # list of (stamp, FrameTruth)
+    frame_stamps = [s for s, _ in truth]
+    tracks = recorded_tracks(rec_path)
+    rows = rows_from_tracks(frame_stamps, tracks)
+    gt = {i: _gt_frame(tr) for i, (_, tr) in enumerate(truth)}
+    res = evaluate(rows, gt)
+    t0 = frame_stamps[0] if frame_stamps else 0.0
+    acq = next((float(r["stamp"]) - t0 for r in rows if r["state"] == "tracking"), None)
+    lines = ["acquired at " + (f"t = {acq:.2f} s (bag time from the first frame)"
+                               if acq is not None else "never")]
+    lines += format_report(res).splitlines()
+    th = thrust_summary(rec_path)
+    if th["n"]:
+        rng = ", ".join(f"{k} [{v[0]:+.2f}, {v[1]:+.2f}]" for k, v in th.items()
+                        if isinstance(v, tuple))
+        lines.append(f"thrust commands: {th['n']}, all finite: {th['all_finite']}; range {rng}")
+    write_csv(out_dir / "track.csv", rows)
+    run = TrackRun(rows=rows, frames=len(rows))
+    s = best_spectra(rec_path)
+    if s is not None:
+        b = int(s.candidates[0])
+        cand = set(int(c) for c in s.candidates)
+        losers = [int(i) for i in np.argsort(s.score) if int(i) not in cand]
+        lose = losers[len(losers) // 2] if losers else b
+        run.best_frame = {"frame": _frame_of(frame_stamps, s.stamp), "score": float(s.score[b]),
+                          "freqs": s.freqs, "win": s.amplitude[b], "lose": s.amplitude[lose],
+                          "win_dir": int(s.direction[b]), "lose_dir": int(s.direction[lose])}
+    write_plot(out_dir / "demo.png", run)
+    _video(bag, tracks, out_dir / "demo.mp4")
+    lines.append(f"annotated video: {out_dir / 'demo.mp4'}")
+    lines.append(f"plot: {out_dir / 'demo.png'}; track CSV: {out_dir / 'track.csv'}")
+    return {"lines": lines, "metrics": res, "thrust": th}
+
+
+def _frame_of(stamps, s):
+    if not stamps:
+        return 0
+    return int(np.argmin(np.abs(np.asarray(stamps) - s)))
+
+
+def _gt_frame(truth):
+    from diver_follow.evaluate import GTFrame
+
+    return GTFrame([tuple(d.box) for d in truth.divers], [tuple(d.centre) for d in truth.divers])
+
+
+def _video(bag, tracks, path):
+    import cv2
+
+    from diver_follow.draw import draw_track
+
+    writer = None
+    try:
+        for stamp, img, _ in iter_images(bag):
+            canvas = img if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+            canvas = np.ascontiguousarray(canvas).copy()
+            t = tracks.get(_ns(stamp))
+            if t is not None:
+                cov = np.array([[t.cov_xx, t.cov_xy], [t.cov_xy, t.cov_yy]])
+                draw_track(canvas, t.state, t.x, t.y, cov, f"{t.kick_hz:.2f} Hz (nodes)")
+            if writer is None:
+                h, w = canvas.shape[:2]
+                writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10.0,
+                                         (w, h))
+            writer.write(canvas)
+    finally:
+        if writer is not None:
+            writer.release()
