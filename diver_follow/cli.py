@@ -159,12 +159,13 @@ def cmd_track(a):
 def _gt_for(source: str, gt_path, tmp_dir: Path):
     if gt_path:
         return gt_path
-    from diver_follow.bags import truth_csv_from_bag
+    from diver_follow.bags import read_truth
+    from diver_follow.footage import write_truth_csv
 
     p = Path(source)
     if p.is_dir() or p.suffix == ".mcap":
         out = tmp_dir / "ground_truth.csv"
-        truth_csv_from_bag(p, out)
+        write_truth_csv(out, read_truth(p))
         return out
     from diver_follow.evaluate import EvalError
 

@@ -9,9 +9,18 @@ from pathlib import Path
 import numpy as np
 
 from diver_follow import wire
-from diver_follow.bags import iter_images, read_messages, read_truth
+from diver_follow.bags import iter_images, open_bag, read_truth
 from diver_follow.evaluate import evaluate, format_report
 from diver_follow.offline import TrackRun, write_csv, write_plot
+
+
+def read_messages(path, topic):
+    """(bag time ns, rosbags message) of one topic of a recorded bag."""
+    with open_bag(path, allow_empty=True) as bag:
+        if topic not in bag.topics:
+            return
+        for _, _, ts, msg in bag.messages([topic]):
+            yield ts, msg
 
 
 def _ns(stamp_sec: float) -> int:
@@ -76,11 +85,11 @@ def thrust_summary(rec_path) -> dict:
 
 def analyse(bag, rec_path, out_dir) -> dict:
     out_dir = Path(out_dir)
-    truth = read_truth(bag)          # list of (stamp, FrameTruth)
-    frame_stamps = [s for s, _ in truth]
+    truth = read_truth(bag)          # footage Frames: .stamp, .truth
+    frame_stamps = [f.stamp for f in truth]
     tracks = recorded_tracks(rec_path)
     rows = rows_from_tracks(frame_stamps, tracks)
-    gt = {i: _gt_frame(tr) for i, (_, tr) in enumerate(truth)}
+    gt = {i: _gt_frame(f.truth) for i, f in enumerate(truth)}
     res = evaluate(rows, gt)
     t0 = frame_stamps[0] if frame_stamps else 0.0
     acq = next((float(r["stamp"]) - t0 for r in rows if r["state"] == "tracking"), None)

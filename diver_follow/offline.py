@@ -86,12 +86,13 @@ def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, vide
     writer = None
     total = None
     if src.kind == "bag":
-        from diver_follow.bags import count_images
+        from diver_follow.bags import BagError, open_bag
 
         try:
-            total = count_images(src.path, topic)
-        except Exception:  # the count is only for the progress bar
-            total = None
+            with open_bag(src.path) as bag:
+                total = bag.counts.get(bag.camera_topic(topic))
+        except BagError:
+            total = None  # the same error is raised, with its message, when reading frames
     bar = Progress(total, progress)
     t0 = time.perf_counter()
     try:

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
-from diver_follow.bags import BagError, open_reader
+from diver_follow.bags import BagError, open_bag
 
 
 def msg_class(msgtype: str):
@@ -32,39 +32,20 @@ def msg_class(msgtype: str):
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
-def qos_from_offered(text: str | None) -> QoSProfile:
-    """The first profile of a bag's ``offered_qos_profiles`` (YAML) as a QoSProfile."""
-    default = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    if not text:
-        return default
-    try:
-        import yaml
+def qos_from_offered(profiles) -> QoSProfile:
+    """The first of a bag topic's offered QoS profiles (rosbags ``Qos``) for rclpy.
 
-        profiles = yaml.safe_load(text)
-        if isinstance(profiles, dict):
-            profiles = [profiles]
-        p = profiles[0]
-    except Exception:  # unreadable QoS metadata: the reliable default is the safe choice
-        return default
-
-    rel = _policy(p.get("reliability"), _REL, ReliabilityPolicy.RELIABLE)
-    dur = _policy(p.get("durability"), _DUR, DurabilityPolicy.VOLATILE)
-    depth = int(p.get("depth", 10) or 10)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(depth, 1), reliability=rel,
-                      durability=dur)
-
-
-# rosbag2 writes policies as names (Iron and later) or as the rmw enum numbers (older)
-_REL = {"reliable": ReliabilityPolicy.RELIABLE, 1: ReliabilityPolicy.RELIABLE,
-        "best_effort": ReliabilityPolicy.BEST_EFFORT, 2: ReliabilityPolicy.BEST_EFFORT}
-_DUR = {"transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
-        1: DurabilityPolicy.TRANSIENT_LOCAL, "volatile": DurabilityPolicy.VOLATILE,
-        2: DurabilityPolicy.VOLATILE}
-
-
-def _policy(value, table, fallback):
-    key = value.strip().lower() if isinstance(value, str) else value
-    return table.get(key, fallback)
+    A topic without recorded QoS gets the reliable default, as ``ros2 bag play`` does.
+    """
+    if not profiles:
+        return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    q = profiles[0]
+    best_effort = getattr(q.reliability, "name", str(q.reliability)).upper() == "BEST_EFFORT"
+    latched = getattr(q.durability, "name", str(q.durability)).upper() == "TRANSIENT_LOCAL"
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=max(int(q.depth or 10), 1),
+        reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 @dataclass
@@ -89,38 +70,38 @@ class BagPlayer(Node):
         self.rate, self.start, self.loop = float(rate), float(start), bool(loop)
         self.decompress = decompress
         self.stop_event = threading.Event()
-        self._reader_cm = open_reader(self.bag)
-        reader = self._reader_cm.__enter__()
-        self.reader = reader
-        conns = [c for c in reader.connections if topics is None or c.topic in topics]
-        if not conns:
-            names = ", ".join(sorted({c.topic for c in reader.connections}))
-            raise BagError(f"{self.bag}: none of the topics {topics} in the bag ({names})")
-        self.connections = conns
+        self.reader = open_bag(self.bag)
+        wanted = [t for t in self.reader.topics if topics is None or t in topics]
+        if not wanted:
+            raise BagError(f"{self.bag}: none of the topics {topics} is in the bag "
+                           f"({self.reader.describe_topics()})")
+        self.topics = wanted
         self.pubs = {}
         self.raw_pubs = {}
-        for c in conns:
-            cls = msg_class(c.msgtype)
-            qos = qos_from_offered(_offered(c))
-            self.pubs[c.id] = self.create_publisher(cls, c.topic, qos)
-            if decompress and c.msgtype == "sensor_msgs/msg/CompressedImage":
+        for topic in wanted:
+            msgtype = self.reader.topics[topic]
+            try:
+                cls = msg_class(msgtype)
+            except (ImportError, AttributeError):
+                raise BagError(f"{topic}: message type {msgtype} is not installed") from None
+            self.pubs[topic] = self.create_publisher(cls, topic,
+                                                     qos_from_offered(self.reader.qos(topic)))
+            if decompress and msgtype == "sensor_msgs/msg/CompressedImage":
                 from sensor_msgs.msg import Image
 
-                raw_topic = c.topic[: -len("/compressed")] if c.topic.endswith(
-                    "/compressed") else c.topic + "/raw"
-                self.raw_pubs[c.id] = self.create_publisher(Image, raw_topic,
-                                                            qos_profile_sensor_data)
+                raw_topic = topic[: -len("/compressed")] if topic.endswith(
+                    "/compressed") else topic + "/raw"
+                self.raw_pubs[topic] = self.create_publisher(Image, raw_topic,
+                                                             qos_profile_sensor_data)
         self.clock_pub = None
         if clock:
             from rosgraph_msgs.msg import Clock
 
             self.clock_pub = self.create_publisher(Clock, "/clock", 10)
-        self.stats = PlayStats(published={c.topic: 0 for c in conns})
+        self.stats = PlayStats(published={t: 0 for t in wanted})
 
     def close(self):
-        if self._reader_cm is not None:
-            self._reader_cm.__exit__(None, None, None)
-            self._reader_cm = None
+        self.reader.close()
 
     def _publish_clock(self, t_ns: int):
         if self.clock_pub is None:
@@ -141,15 +122,15 @@ class BagPlayer(Node):
         return self.stats
 
     def _play_once(self):
-        from diver_follow.bags import TYPESTORE
-
         r = self.reader
-        t_first = r.start_time + int(self.start * 1e9)
+        t_first = r.start_ns + int(self.start * 1e9)
         wall0 = time.monotonic()
         last_t = t_first
-        for conn, t_ns, raw in r.messages(connections=self.connections, start=t_first):
+        for topic, msgtype, t_ns, raw in r.raw(self.topics):
             if self.stop_event.is_set():
                 return
+            if t_ns < t_first:
+                continue
             due = wall0 + (t_ns - t_first) * 1e-9 / self.rate
             while True:
                 delay = due - time.monotonic()
@@ -157,36 +138,30 @@ class BagPlayer(Node):
                     break
                 time.sleep(min(delay, 0.05))
             self._publish_clock(t_ns)
-            self.pubs[conn.id].publish(bytes(raw))
-            self.stats.published[conn.topic] += 1
-            if conn.id in self.raw_pubs:
-                self._publish_decompressed(conn, raw, TYPESTORE)
+            self.pubs[topic].publish(bytes(raw))
+            self.stats.published[topic] += 1
+            if topic in self.raw_pubs:
+                self._publish_decompressed(topic, msgtype, raw)
             last_t = t_ns
         self.stats.bag_s += (last_t - t_first) * 1e-9
 
-    def _publish_decompressed(self, conn, raw, typestore):
+    def _publish_decompressed(self, topic, msgtype, raw):
         from diver_follow import image as im
+        from diver_follow.nodes.common import header_at
 
-        msg = typestore.deserialize_cdr(bytes(raw), conn.msgtype)
+        msg = self.reader.typestore.deserialize_cdr(bytes(raw), msgtype)
         try:
             bgr = im.compressed_to_numpy(msg)
         except im.ImageFormatError as exc:
-            self.get_logger().warning(f"{conn.topic}: frame not decoded: {exc}",
+            self.get_logger().warning(f"{topic}: frame not decoded: {exc}",
                                       throttle_duration_sec=2.0)
             return
-        from diver_follow.nodes.common import header_at
-
         h = msg.header
         header = header_at(h.stamp.sec + h.stamp.nanosec * 1e-9, h.frame_id)
         out = im.numpy_to_image(bgr, "bgr8", header=header)
-        self.raw_pubs[conn.id].publish(out)
+        self.raw_pubs[topic].publish(out)
         if self.on_image_sent is not None:
             self.on_image_sent(out)
-
-
-def _offered(conn) -> str | None:
-    ext = getattr(conn, "ext", None)
-    return getattr(ext, "offered_qos_profiles", None)
 
 
 class TopicRecorder(Node):
@@ -234,8 +209,7 @@ def replay_main(a) -> int:
     try:
         player = BagPlayer(a.bag, rate=a.rate, start=a.start, loop=a.loop,
                            clock=not a.no_clock, topics=a.topics, decompress=a.decompress)
-        print(f"replaying {a.bag} at x{a.rate:g}: "
-              + ", ".join(c.topic for c in player.connections))
+        print(f"replaying {a.bag} at x{a.rate:g}: " + ", ".join(player.topics))
         signal.signal(signal.SIGTERM, lambda *_: player.stop_event.set())
         try:
             stats = player.play()

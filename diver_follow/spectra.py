@@ -1,0 +1,1204 @@
+"""Directional Fourier detector: where in the image is something kicking at 1-2 Hz?
+
+Pure numpy/OpenCV (no ROS). ``DirectionalDetector.process(luminance, stamp)`` takes one
+grey frame at a time and, once the first temporal window is full, returns a
+``SpectraResult`` for every frame.
+
+The paper's method (Sattar & Dudek, Sec. III-A/B)
+-------------------------------------------------
+Luminance only. The frame is reduced to a working resolution and sampled with a Gaussian
+window (separable, no box-filter ringing) at subwindow centres that move along
+directional trajectories in XYT: left-right, right-left, top-bottom, bottom-top, the four
+diagonals, the same eight directions out from the centre, and toward/away (the subwindow
+stays put). The 17 velocities form a cone in XYT. Each trajectory gives a temporal
+intensity vector over a window of fixed DURATION (paper: 15 frames at 10 fps), weighted
+exponentially so recent samples count more; its amplitude spectrum, DC and mirror half
+removed, is searched for the flipper kick. Candidates are chosen by (a) kick-band energy
+against the higher bands (``scoring="ratio"``) or (b) the Bhattacharyya coefficient to a
+reference amplitude spectrum (``scoring="bhattacharyya"``). ``layout="paper"`` places the
+17 trajectories once, as in Fig. 4.
+
+Our extensions (``scoring="combined"``, ``layout="grid"``, the defaults)
+-----------------------------------------------------------------------
+A bare band ratio does not separate a kicking diver from a rigid object passing, a global
+flicker or lane markers under a moving camera (DESIGN.md, "Known hard parts"), so:
+
+* Localisation: the 17 operator shapes are tiled over a grid of anchors (newest subwindow
+  positions), ``anchors_x`` x ``anchors_y``; K = anchors x directions operators.
+* Time from stamps: samples keep their own stamps and are resampled (linear) onto a
+  uniform grid at the measured rate, so dropped frames and jitter give true Hz. When the
+  window cannot resolve the band (Nyquist below it, too few bins in it) the result has no
+  candidates and ``status`` says why.
+* Spectral PEAK: the in-band peak amplitude must stand out against the out-of-band
+  neighbour bins (prominence); a passing edge or blob has a falling 1/f-like spectrum.
+* Comparison with the rest of the frame: the peak is divided by the median peak of the
+  same direction over all anchors (and of all operators); frames are gain-normalised to
+  their mean, so a global flicker raises everything alike and never stands out.
+* Ego-motion: the global image shift per frame is measured by phase correlation on the
+  reduced image and the trajectories are sampled in scene-fixed coordinates, so lane
+  markers scrolling under a pan or shake do not oscillate. For the few candidates that
+  pass, a "novelty" test compares the spectrum with the one predicted from the newest
+  frame alone (static texture swept by a moving trajectory) and rejects look-alikes.
+* Reference match, ratio and amplitude floor are gates as well; candidates are local
+  maxima over neighbouring anchors (non-max suppression), best first, so two divers give
+  two candidates.
+
+Speed: each frame is reduced, blurred, gain-normalised and written once into a padded ring
+buffer; all K x N samples of the window are one ``np.take`` with indices built from small
+per-direction and per-frame tables, and resampling + weighting + demeaning + DFT are one
+(N x 2F) matrix applied with one matrix product.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import cv2
+import numpy as np
+
+from diver_follow.params import ParamSpec
+
+STATUS_OK = "ok"
+STATUS_NO_CANDIDATE = "no operator passed the detection threshold"
+
+SCORINGS = ("combined", "ratio", "bhattacharyya")
+LAYOUTS = ("grid", "paper")
+
+DETECTOR_PARAMS = [
+    ParamSpec("work_width", 192, "width of the working image each frame is reduced to "
+              "(cv2.INTER_AREA); the height follows the source aspect ratio (768x576 -> "
+              "192x144, an exact factor 4)", "px", 32, 1024),
+    ParamSpec("subwindow", 0.08, "subwindow size as a fraction of each working-image "
+              "dimension (paper: one fourth, 40x30 on 160x120); the Gaussian sigma is a "
+              "quarter of the subwindow", "fraction", 0.02, 0.5),
+    ParamSpec("layout", "grid", "operator placement: grid = the directional operators tiled "
+              "over anchors_x x anchors_y anchor positions (newest subwindow centres); "
+              "paper = the trajectories of the paper's Fig. 4 once over the image",
+              choices=LAYOUTS),
+    ParamSpec("anchors_x", 12, "anchor columns of the grid layout", "", 1, 32),
+    ParamSpec("anchors_y", 9, "anchor rows of the grid layout", "", 1, 32),
+    ParamSpec("num_angles", 8, "directions of image motion per speed ring (8: right, "
+              "down-right, down, down-left, left, up-left, up, up-right); directions = "
+              "1 + num_angles x rings", "", 1, 32),
+    ParamSpec("trajectory_lengths", [0.1, 0.05], "grid layout: distance a subwindow travels "
+              "over one window, one value per speed ring, as a fraction of the working "
+              "width (paper layout: edge to edge, and centre to edge)", "fraction", 0.0, 1.0),
+    ParamSpec("window_s", 2.0, "temporal window (its duration is kept at any frame rate; "
+              "bin spacing = 1/window_s; the paper's 1.5 s puts 1 Hz between bins)", "s",
+              0.5, 10.0),
+    ParamSpec("analysis_rate_hz", 10.0, "the uniform analysis grid runs at the frame rate "
+              "divided by the largest integer that keeps it at or above this (frames are box-"
+              "averaged over that many first); 30 fps -> 10 Hz, 15 fps -> 15 Hz", "Hz", 4.0,
+              1000.0),
+    ParamSpec("decay_s", 2.0, "time constant of the exponential weighting (recent samples "
+              "weigh more)", "s", 0.05, 100.0),
+    ParamSpec("band_lo_hz", 1.0, "low edge of the kick band", "Hz", 0.05, 20.0),
+    ParamSpec("band_hi_hz", 2.0, "high edge of the kick band", "Hz", 0.1, 30.0),
+    ParamSpec("harmonic", True, "also look for the kick's second harmonic (2x the band): "
+              "legs kicking in antiphase cancel the fundamental in a window covering both; "
+              "kick_hz is then half the peak's frequency"),
+    ParamSpec("min_band_bins", 2, "fewest FFT bins the kick band must hold to be resolved",
+              "bins", 1, 50),
+    ParamSpec("scoring", "combined", "candidate selection: ratio = paper mode (a), kick-band "
+              "vs higher-band energy; bhattacharyya = paper mode (b), similarity to the "
+              "reference spectrum; combined = peak prominence, frame contrast, reference "
+              "match, ego-motion and novelty gates (ours)", choices=SCORINGS),
+    ParamSpec("ratio_threshold", 2.0, "kick-band energy / higher-band energy needed (the "
+              "score of ratio mode; a gate in combined mode)", "", 0.0, 1e6),
+    ParamSpec("similarity_threshold", 0.8, "Bhattacharyya coefficient to the reference "
+              "needed (the score of bhattacharyya mode; a gate in combined mode)", "", 0.0,
+              1.0),
+    ParamSpec("similarity_max_hz", 5.0, "spectra are compared with the reference up to this "
+              "frequency (the same bins at any frame rate)", "Hz", 0.5, 100.0),
+    ParamSpec("min_amplitude", 0.6, "in-band peak amplitude needed, in percent of the "
+              "frame's mean luminance (all modes); also the noise floor of the contrast",
+              "%", 0.0, 100.0),
+    ParamSpec("min_prominence", 1.6, "combined: in-band peak / largest out-of-band "
+              "neighbour bin needed", "", 0.0, 1000.0),
+    ParamSpec("min_contrast", 3.0, "combined: the detection threshold on the score = in-band "
+              "peak / (median peak over the frame + min_amplitude)", "", 0.0, 1e6),
+    ParamSpec("local_ring", 2, "combined: the peak is also compared with the median over the "
+              "ring of anchors at this grid distance (0 = off): an extended flicker such as "
+              "caustics on the floor is as strong around as at any anchor", "anchors", 0, 8),
+    ParamSpec("min_novelty", 0.5, "combined: fraction of the peak not explained by static "
+              "texture swept by the trajectory (newest frame alone)", "", 0.0, 1.0),
+    ParamSpec("min_persistence_s", 1.0, "combined, grid: an operator is a candidate only once "
+              "its 3x3 anchor neighbourhood has passed every gate for this long (a kick lasts; "
+              "an object sweeping by is a transient)", "s", 0.0, 10.0),
+    ParamSpec("nms_radius", 1, "non-max suppression radius over neighbouring anchors",
+              "anchors", 0, 32),
+    ParamSpec("max_candidates", 8, "most candidates reported per frame", "", 1, 10000),
+    ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift by "
+              "phase correlation on the reduced image)"),
+    ParamSpec("ego_min_response", 0.05, "phase-correlation peak response below which a "
+              "frame's shift is taken as zero", "", 0.0, 1.0),
+    ParamSpec("ego_max_shift", 1.0, "largest compensated image shift over one window, as a "
+              "fraction of the working width (larger shifts saturate)", "fraction", 0.0, 1.0),
+]
+
+# Fields whose change alters geometry, buffers or the meaning of buffered frames: reset.
+_RESET_FIELDS = ("analysis_rate_hz", "work_width", "subwindow", "layout", "anchors_x",
+                 "anchors_y", "num_angles", "trajectory_lengths", "window_s", "ego_motion",
+                 "ego_max_shift")
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Immutable detector settings; fields are exactly the ``DETECTOR_PARAMS`` names."""
+
+    work_width: int = 192
+    subwindow: float = 0.08
+    layout: str = "grid"
+    anchors_x: int = 12
+    anchors_y: int = 9
+    num_angles: int = 8
+    trajectory_lengths: tuple = (0.1, 0.05)
+    window_s: float = 2.0
+    analysis_rate_hz: float = 10.0
+    decay_s: float = 2.0
+    band_lo_hz: float = 1.0
+    band_hi_hz: float = 2.0
+    harmonic: bool = True
+    min_band_bins: int = 2
+    scoring: str = "combined"
+    ratio_threshold: float = 2.0
+    similarity_threshold: float = 0.8
+    similarity_max_hz: float = 5.0
+    min_amplitude: float = 0.6
+    min_prominence: float = 1.6
+    min_contrast: float = 3.0
+    local_ring: int = 2
+    min_novelty: float = 0.5
+    min_persistence_s: float = 1.0
+    nms_radius: int = 1
+    max_candidates: int = 8
+    ego_motion: bool = True
+    ego_min_response: float = 0.05
+    ego_max_shift: float = 1.0
+
+    def check(self) -> None:
+        """Cross-field rules; raises ValueError with the reason."""
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout: {self.layout!r} is not one of {', '.join(LAYOUTS)}")
+        if self.scoring not in SCORINGS:
+            raise ValueError(f"scoring: {self.scoring!r} is not one of {', '.join(SCORINGS)}")
+        if not self.band_lo_hz < self.band_hi_hz:
+            raise ValueError(f"band_lo_hz ({self.band_lo_hz:g}) must be below band_hi_hz "
+                             f"({self.band_hi_hz:g})")
+        if not self.band_hi_hz < self.similarity_max_hz:
+            raise ValueError(f"similarity_max_hz ({self.similarity_max_hz:g}) must be above "
+                             f"band_hi_hz ({self.band_hi_hz:g})")
+        # Bins are 1/window_s apart: the band must be wide enough for min_band_bins of them.
+        width = self.band_hi_hz - self.band_lo_hz
+        need = (self.min_band_bins - 1) / width if self.min_band_bins > 1 else 0.0
+        if self.window_s < need - 1e-9:
+            raise ValueError(f"window_s ({self.window_s:g} s) gives {1 / self.window_s:.2f} Hz "
+                             f"bins: fewer than min_band_bins={self.min_band_bins} in the "
+                             f"{self.band_lo_hz:g}-{self.band_hi_hz:g} Hz band; use window_s "
+                             f">= {need:.2f} s")
+        if self.window_s * self.band_lo_hz < 1.0 - 1e-9:
+            raise ValueError(f"window_s ({self.window_s:g} s) must hold at least one period of "
+                             f"band_lo_hz ({self.band_lo_hz:g} Hz)")
+        if self.layout == "grid" and self.anchors_x * self.anchors_y * self.num_directions > 20000:
+            raise ValueError("anchors_x x anchors_y x directions exceeds 20000 operators")
+        if any(not (0.0 <= v <= 1.0) for v in self.trajectory_lengths):
+            raise ValueError("trajectory_lengths: each value must be in [0, 1]")
+
+    @property
+    def num_directions(self) -> int:
+        rings = 2 if self.layout == "paper" else len(self.trajectory_lengths)
+        return 1 + self.num_angles * rings
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass(eq=False)
+class SpectraResult:
+    """One frame's detector output (K operators, F frequency bins, C candidates)."""
+
+    stamp: float            # seconds, newest frame
+    image_size: tuple       # (width, height) of the source image
+    freqs: np.ndarray       # (F,) float32 Hz, bin frequencies, DC removed, up to Nyquist
+    start: np.ndarray       # (K,2) float32 source px: oldest sample position in the window
+    end: np.ndarray         # (K,2) float32 newest sample position
+    centre: np.ndarray      # (K,2) float32 newest subwindow centre
+    direction: np.ndarray   # (K,) int32 index of the direction (0..D-1)
+    velocity: np.ndarray    # (K,2) float32 unit image-motion vector ((0,0) toward/away)
+    amplitude: np.ndarray   # (K,F) float32 amplitude spectra (% of mean luminance)
+    band_energy: np.ndarray  # (K,) float32 energy in the kick band
+    ratio: np.ndarray       # (K,) float32 kick-band energy / higher-band energy
+    similarity: np.ndarray  # (K,) float32 Bhattacharyya coefficient to the reference
+    kick_hz: np.ndarray     # (K,) float32 frequency of the in-band peak
+    score: np.ndarray       # (K,) float32 final detection score (higher = more diver-like)
+    candidates: np.ndarray  # (C,) int32 indices into K, best first, passing the threshold
+    frame_rate: float       # measured from stamps
+    status: str             # "ok" or the reason there are no detections
+
+
+@dataclass(frozen=True)
+class Direction:
+    """One directional operator shape (the same for every anchor).
+
+    ``start``/``end`` are in fractions of the image (x / width, y / height): for the paper
+    layout the absolute Fig. 4 positions, for the grid layout relative to the anchor (the
+    end, at (0, 0)) over one window.
+    """
+
+    index: int
+    name: str
+    velocity: tuple          # unit image-motion vector, (0, 0) for toward/away
+    start: tuple
+    end: tuple
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A reference amplitude spectrum (Hz, amplitude) plus free-form metadata."""
+
+    freqs: np.ndarray
+    amplitude: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- geometry
+
+_ANGLE_NAMES8 = ("right", "down-right", "down", "down-left", "left", "up-left", "up",
+                 "up-right")
+_PAPER_CROSS8 = ("left-to-right", "top-left-to-bottom-right", "top-to-bottom",
+                 "top-right-to-bottom-left", "right-to-left", "bottom-right-to-top-left",
+                 "bottom-to-top", "bottom-left-to-top-right")
+_S_MAX = 1.25  # trajectories are followed back to 1.25 windows (bracketing frames)
+
+
+def _angle_name(j: int, n: int) -> str:
+    return _ANGLE_NAMES8[j] if n == 8 else f"angle-{360.0 * j / n:g}deg"
+
+
+def _box_unit(theta: float) -> tuple[float, float]:
+    """Direction theta in normalised image coords, scaled to touch the unit box."""
+    c, s = math.cos(theta), math.sin(theta)
+    m = max(abs(c), abs(s))
+    return c / m, s / m
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """Operators on the working image (all positions in working px)."""
+
+    src_size: tuple          # (W, H) source
+    work_size: tuple         # (w, h) working
+    sigma: tuple             # Gaussian sigma (x, y), working px
+    ksize: tuple
+    anchors: np.ndarray      # (A, 2) int anchor positions (grid) or (1, 2) zeros (paper)
+    grid_shape: tuple        # (ny, nx) of the anchors
+    end_off: np.ndarray      # (D, 2) int newest position relative to the anchor
+    disp: np.ndarray         # (D, 2) float start->end displacement over one window
+    unit: np.ndarray         # (D, 2) float unit velocity
+    names: tuple
+    ego_lim: int             # largest compensated shift over a window, working px
+
+    @property
+    def num_dirs(self) -> int:
+        return len(self.names)
+
+    @property
+    def num_ops(self) -> int:
+        return len(self.anchors) * self.num_dirs
+
+
+def _directions_spec(cfg: DetectorConfig, w: float, h: float):
+    """(names, end offset from anchor, displacement) of the D directions, working px."""
+    n = cfg.num_angles
+    names, ends, disps = [], [], []
+    if cfg.layout == "paper":
+        sw, sh = cfg.subwindow * w, cfg.subwindow * h
+        cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+        hx, hy = max(w / 2.0 - sw / 2.0, 0.0), max(h / 2.0 - sh / 2.0, 0.0)
+        for ring in (0, 1):
+            for j in range(n):
+                ux, uy = _box_unit(2 * math.pi * j / n)
+                if ring == 0:  # edge to edge through the centre
+                    start = (cx - ux * hx, cy - uy * hy)
+                    end = (cx + ux * hx, cy + uy * hy)
+                    names.append(_PAPER_CROSS8[j] if n == 8 else f"cross-{_angle_name(j, n)}")
+                else:  # from the centre out to the edge
+                    start = (cx, cy)
+                    end = (cx + ux * hx, cy + uy * hy)
+                    names.append(f"{_angle_name(j, n)}-from-centre")
+                ends.append(end)
+                disps.append((end[0] - start[0], end[1] - start[1]))
+        names.append("toward-away")
+        ends.append((cx, cy))
+        disps.append((0.0, 0.0))
+    else:
+        for length in cfg.trajectory_lengths:
+            for j in range(n):
+                th = 2 * math.pi * j / n
+                d = length * w
+                names.append(f"{_angle_name(j, n)}@{length:g}")
+                ends.append((0.0, 0.0))
+                disps.append((d * math.cos(th), d * math.sin(th)))
+        names.append("toward-away")
+        ends.append((0.0, 0.0))
+        disps.append((0.0, 0.0))
+    disp = np.array(disps, np.float64).reshape(-1, 2)
+    disp[np.abs(disp) < 1e-9] = 0.0
+    return tuple(names), np.array(ends, np.float64).reshape(-1, 2), disp
+
+
+def _build_geometry(cfg: DetectorConfig, width: int, height: int) -> _Geometry:
+    ww = int(cfg.work_width)
+    wh = max(8, int(round(ww * height / float(width))))
+    names, ends, disp = _directions_spec(cfg, ww, wh)
+    if cfg.layout == "paper":
+        anchors = np.zeros((1, 2), np.int64)
+        grid = (1, 1)
+        end_off = np.rint(ends).astype(np.int64)
+    else:
+        xs = np.floor((np.arange(cfg.anchors_x) + 0.5) * ww / cfg.anchors_x).astype(np.int64)
+        ys = np.floor((np.arange(cfg.anchors_y) + 0.5) * wh / cfg.anchors_y).astype(np.int64)
+        gy, gx = np.meshgrid(ys, xs, indexing="ij")
+        anchors = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        grid = (cfg.anchors_y, cfg.anchors_x)
+        end_off = np.zeros_like(np.rint(ends).astype(np.int64))
+    norm = np.hypot(disp[:, 0], disp[:, 1])
+    unit = np.where(norm[:, None] > 0, disp / np.maximum(norm, 1e-12)[:, None], 0.0)
+    ego_lim = int(math.ceil(cfg.ego_max_shift * ww)) if cfg.ego_motion else 0
+    sx, sy = cfg.subwindow * ww / 4.0, cfg.subwindow * wh / 4.0
+    sx, sy = max(sx, 0.3), max(sy, 0.3)
+    ksize = (2 * int(math.ceil(3 * sx)) + 1, 2 * int(math.ceil(3 * sy)) + 1)
+    return _Geometry(src_size=(int(width), int(height)), work_size=(ww, wh), sigma=(sx, sy),
+                     ksize=ksize, anchors=anchors, grid_shape=grid, end_off=end_off,
+                     disp=disp, unit=unit, names=names, ego_lim=ego_lim)
+
+
+def direction_set(cfg: DetectorConfig, width: int = 768, height: int = 576) -> list[Direction]:
+    """The D operator shapes of ``cfg`` (see ``Direction``), for an image of that size."""
+    g = _build_geometry(cfg, width, height)
+    ww, wh = g.work_size
+    out = []
+    for d, name in enumerate(g.names):
+        ex, ey = g.end_off[d]
+        dx, dy = g.disp[d]
+        out.append(Direction(index=d, name=name,
+                             velocity=(float(g.unit[d, 0]), float(g.unit[d, 1])),
+                             start=(float((ex - dx) / ww), float((ey - dy) / wh)),
+                             end=(float(ex / ww), float(ey / wh))))
+    return out
+
+
+# --------------------------------------------------------------------------- spectra maths
+
+
+def bhattacharyya(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Bhattacharyya coefficient of amplitude spectra ``p`` (..., F) and ``q`` (F,).
+
+    Both are treated as distributions (normalised to unit sum, negatives clipped to 0):
+    sum_i sqrt(p_i q_i) / sqrt(sum p * sum q); 1 = same shape, 0 = disjoint support or an
+    all-zero spectrum.
+    """
+    p = np.maximum(np.asarray(p, np.float32), 0.0)
+    q = np.maximum(np.asarray(q, np.float64), 0.0)
+    qs = float(q.sum())
+    if qs <= 0:
+        return np.zeros(p.shape[:-1], np.float32)
+    num = np.sqrt(p) @ np.sqrt(q / qs).astype(np.float32)
+    ps = p.sum(axis=-1)
+    bc = num / np.sqrt(np.maximum(ps, 1e-30))
+    return np.clip(np.where(ps > 0, bc, 0.0), 0.0, 1.0).astype(np.float32)
+
+
+def _dft_matrix(m: int, dt: float, decay_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(M x 2F) weighting + demeaning + real DFT on the uniform grid, and the bin freqs."""
+    nb = m // 2
+    age = (m - 1 - np.arange(m)) * dt
+    w = np.exp(-age / decay_s)
+    w = w / w.sum()
+    # z = w * (y - w.y): demean with the same weights (no DC leakage into low bins).
+    c = np.diag(w) - np.outer(w, w)                      # (M, M), z = c @ y
+    k = np.arange(1, nb + 1)
+    ang = 2.0 * np.pi * np.outer(np.arange(m), k) / m     # (M, F)
+    scale = np.where(2 * k == m, 1.0, 2.0)               # one-sided amplitude
+    dft = np.concatenate([np.cos(ang) * scale, -np.sin(ang) * scale], axis=1)
+    return c.T @ dft, k / (m * dt)
+
+
+def _interp_matrix(t_frames: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
+    """(M x N) linear interpolation from samples at ``t_frames`` onto ``t_grid``."""
+    n = len(t_frames)
+    m = len(t_grid)
+    r = np.zeros((m, n))
+    if n == 1:
+        r[:, 0] = 1.0
+        return r
+    i = np.clip(np.searchsorted(t_frames, t_grid, side="right") - 1, 0, n - 2)
+    span = t_frames[i + 1] - t_frames[i]
+    a = np.clip((t_grid - t_frames[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    a = np.where(a < 1e-6, 0.0, np.where(a > 1 - 1e-6, 1.0, a))   # grid on a frame: 1 tap
+    rows = np.arange(m)
+    r[rows, i] = 1.0 - a
+    r[rows, i + 1] += a
+    return r
+
+
+def _synthetic_kick_spectra(cfg: DetectorConfig, m: int, dt: float) -> np.ndarray:
+    """Mean amplitude spectrum of pure kicks across the band, on the uniform grid (F,)."""
+    spec, _ = _dft_matrix(m, dt, cfg.decay_s)
+    t = np.arange(m) * dt
+    fk = np.linspace(cfg.band_lo_hz, cfg.band_hi_hz, 9)
+    if cfg.harmonic:  # antiphase legs: the second harmonic alone
+        fk = np.concatenate([fk, 2 * fk[2 * fk < 0.5 / dt]])
+    ph = np.linspace(0.0, 2 * np.pi, 6, endpoint=False)
+    sig = np.sin(2 * np.pi * fk[:, None, None] * t[None, None, :] + ph[None, :, None])
+    x = sig.reshape(-1, m) @ spec
+    nb = spec.shape[1] // 2
+    return np.hypot(x[:, :nb], x[:, nb:]).mean(axis=0)
+
+
+# --------------------------------------------------------------------------- detector
+
+
+class DirectionalDetector:
+    """Sliding-window directional Fourier detector (see the module docstring)."""
+
+    def __init__(self, cfg: DetectorConfig | None = None, reference=None):
+        self.cfg = cfg if cfg is not None else DetectorConfig()
+        self.cfg.check()
+        self._reference: Reference | None = None
+        self._ref_cache: tuple | None = None
+        self.set_reference(reference)
+        self._geo: _Geometry | None = None
+        self.timing: dict[str, float] = {}
+        self.reset()
+
+    # ------------------------------------------------------------------ public API
+    def reset(self) -> None:
+        """Forget all frames (bootstrap again); keeps config, reference and geometry."""
+        self._count = 0
+        self._head = -1
+        self._stamps = None
+        self._egoi = None
+        self._buf = None
+        self._flat = None
+        self._prev_red = None
+        self._ego = np.zeros(2)
+        self._last_stamp = None
+        self._bootstrapped = False
+        self._m = None
+        self._q = 1
+        self._persist = None
+        self._recent = collections.deque(maxlen=8)
+        self.last_status = "bootstrapping"
+        self.last_metrics: dict[str, np.ndarray] = {}
+        if self._geo is not None:
+            self._alloc(self._initial_capacity())
+
+    def set_config(self, cfg: DetectorConfig) -> None:
+        """Swap the config; a change of geometry or window resets, thresholds do not."""
+        cfg.check()
+        old, self.cfg = self.cfg, cfg
+        if any(getattr(old, f) != getattr(cfg, f) for f in _RESET_FIELDS):
+            self._geo = None
+            self.reset()
+        self._ref_cache = None
+        self._mask_cache = None
+
+    def set_reference(self, reference) -> None:
+        """Reference spectrum: a ``Reference``, a (freqs, amplitude) pair, or None (a
+        synthetic kick spectrum across the band, computed for the current window)."""
+        if reference is None:
+            self._reference = None
+        elif isinstance(reference, Reference):
+            self._reference = _checked_reference(reference.freqs, reference.amplitude,
+                                                 reference.meta)
+        else:
+            freqs, amp = reference
+            self._reference = _checked_reference(freqs, amp, {})
+        self._ref_cache = None
+
+    @property
+    def reference(self) -> Reference | None:
+        return self._reference
+
+    def directions(self) -> list[Direction]:
+        """The D direction shapes (names, unit velocities, start/end as image fractions)."""
+        size = self._geo.src_size if self._geo is not None else (768, 576)
+        return direction_set(self.cfg, *size)
+
+    def operators(self) -> dict[str, np.ndarray] | None:
+        """Current per-operator geometry in source px (None before the first frame):
+        ``start``/``end`` over a full window, ``direction``, ``velocity``, ``anchor``."""
+        g = self._geo
+        if g is None:
+            return None
+        end_w = (g.anchors[:, None, :] + g.end_off[None]).reshape(-1, 2).astype(np.float64)
+        start_w = end_w - np.tile(g.disp, (len(g.anchors), 1))
+        return {"start": self._to_src(start_w), "end": self._to_src(end_w),
+                "direction": np.tile(np.arange(g.num_dirs, dtype=np.int32), len(g.anchors)),
+                "velocity": np.tile(g.unit, (len(g.anchors), 1)).astype(np.float32),
+                "anchor": np.repeat(np.arange(len(g.anchors), dtype=np.int32), g.num_dirs)}
+
+    # ------------------------------------------------------------------ buffers
+    def _initial_capacity(self) -> int:
+        return int(math.ceil(self.cfg.window_s * 1.2 * 15.0)) + 4
+
+    def _alloc(self, cap: int) -> None:
+        g = self._geo
+        ww, wh = g.work_size
+        self._hp, self._wp = wh, ww
+        self._cap = cap
+        ones = np.ones((wh, ww), np.float32)
+        norm = cv2.GaussianBlur(ones, g.ksize, g.sigma[0], sigmaY=g.sigma[1],
+                                borderType=cv2.BORDER_CONSTANT)
+        self._inv_norm = (1.0 / np.maximum(norm, 1e-6)).astype(np.float32)
+        self._buf = np.zeros((cap, self._hp, self._wp), np.float32)
+        self._anchor_flat = (g.anchors[:, 1] * ww + g.anchors[:, 0]).astype(np.int32)
+        self._flat = self._buf.reshape(-1)
+        self._stamps = np.zeros(cap)
+        self._egoi = np.zeros((cap, 2), np.int64)
+        self._count = 0
+        self._head = -1
+
+    def _grow(self) -> None:
+        order = self._order()
+        buf, stamps, egoi = self._buf[order], self._stamps[order], self._egoi[order]
+        n = len(order)
+        self._alloc(self._cap * 2)
+        self._buf[:n], self._stamps[:n], self._egoi[:n] = buf, stamps, egoi
+        self._count, self._head = n, n - 1
+
+    def _order(self) -> np.ndarray:
+        """Slots oldest -> newest."""
+        n = self._count
+        return (self._head - n + 1 + np.arange(n)) % self._cap
+
+    # ------------------------------------------------------------------ per frame
+    def process(self, luminance: np.ndarray, stamp: float) -> SpectraResult | None:
+        """Add one frame (HxW uint8/float luminance, stamp in s). None while bootstrapping
+        (and for a frame repeating the previous stamp), else this frame's result."""
+        tic = time.perf_counter
+        t0 = tic()
+        img = np.asarray(luminance)
+        if img.ndim == 3 and img.shape[2] == 1:
+            img = img[:, :, 0]
+        if img.ndim != 2 or img.shape[0] < 8 or img.shape[1] < 8:
+            raise ValueError(f"luminance must be an HxW image (at least 8x8), got shape "
+                             f"{img.shape}")
+        if img.dtype != np.uint8 and img.dtype != np.float32:
+            img = img.astype(np.float32)
+        stamp = float(stamp)
+        if not math.isfinite(stamp):
+            raise ValueError(f"stamp must be finite, got {stamp!r}")
+        cfg = self.cfg
+        h, w = img.shape
+        if self._geo is None or self._geo.src_size != (w, h):
+            self._geo = _build_geometry(cfg, w, h)
+            self.reset()
+        elif self._last_stamp is not None:
+            if stamp < self._last_stamp:          # bag loop / clock jump back
+                self.reset()
+            elif stamp == self._last_stamp:       # duplicate frame
+                return None
+            elif stamp - self._last_stamp > cfg.window_s:  # nothing left to interpolate
+                self.reset()
+        g = self._geo
+        ww, wh = g.work_size
+        t1 = tic()
+
+        # Reduce once; measure the camera's shift against the previous reduced frame.
+        red = cv2.resize(img, (ww, wh), interpolation=cv2.INTER_AREA)
+        if red.dtype != np.float32:
+            red = red.astype(np.float32)
+        if cfg.ego_motion:
+            # phase correlation on the half-size reduced image (cheap; shift x2)
+            small = cv2.pyrDown(red)
+            if self._prev_red is not None and self._prev_red.shape == small.shape:
+                (dx, dy), resp = cv2.phaseCorrelate(self._prev_red, small,
+                                                    self._hann(small.shape[1], small.shape[0]))
+                lim = 0.125 * ww
+                if (resp >= cfg.ego_min_response and math.isfinite(dx) and math.isfinite(dy)
+                        and abs(dx) < lim and abs(dy) < lim):
+                    self._ego += (2.0 * dx, 2.0 * dy)
+            self._prev_red = small
+        mean = float(red.mean())
+        red = red * np.float32(100.0 / mean if mean > 1e-6 else 1.0)
+        # Normalised convolution: the Gaussian mean over the part of the window inside the
+        # image (a replicated border would let the edge column dominate near the edges).
+        blur = cv2.GaussianBlur(red, g.ksize, g.sigma[0], sigmaY=g.sigma[1],
+                                borderType=cv2.BORDER_CONSTANT)
+        blur *= self._inv_norm
+        q = self._q
+        self._recent.append(blur)
+        if q > 1 and len(self._recent) >= 2:  # box anti-alias filter before decimation
+            blur = sum(list(self._recent)[-q:]) * np.float32(1.0 / min(q, len(self._recent)))
+        # Store shifted by the fractional ego offset (scene-aligned sub-pixel grid).
+        if self._count == self._cap:
+            order = self._order()
+            # keep the oldest frame while the second oldest is still inside the window
+            if stamp - self._stamps[order[1]] < cfg.window_s * 1.2:
+                self._grow()
+        slot = (self._head + 1) % self._cap
+        fl = np.floor(self._ego)
+        fx, fy = self._ego - fl
+        mat = np.array([[1.0, 0.0, fx], [0.0, 1.0, fy]])
+        cv2.warpAffine(blur, mat, (self._wp, self._hp), dst=self._buf[slot],
+                       flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                       borderMode=cv2.BORDER_REPLICATE)
+        self._head = slot
+        self._count = min(self._count + 1, self._cap)
+        self._stamps[slot] = stamp
+        self._egoi[slot] = fl.astype(np.int64)
+        self._frame_dt = stamp - self._last_stamp if self._last_stamp is not None else 0.0
+        self._last_stamp = stamp
+        t2 = tic()
+
+        res = self._analyse(stamp, (fx, fy), tic)
+        t3 = tic()
+        self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **self._stage, "total": t3 - t0}
+        return res
+
+    _hann_cache: dict = {}
+
+    @classmethod
+    def _hann(cls, w: int, h: int) -> np.ndarray:
+        key = (w, h)
+        if key not in cls._hann_cache:
+            cls._hann_cache[key] = cv2.createHanningWindow((w, h), cv2.CV_32F)
+        return cls._hann_cache[key]
+
+    def _timing_grid(self, t: np.ndarray):
+        """(rate, M, grid dt, q) from the buffered stamps: the uniform grid runs at the
+        measured rate divided by q, the largest integer keeping it >= analysis_rate_hz;
+        M (grid samples per window) with hysteresis."""
+        iv = np.diff(t[-min(len(t), 64):])
+        dt = float(np.median(iv))
+        rate = 1.0 / dt
+        q = max(1, int(rate / self.cfg.analysis_rate_hz + 0.05))
+        if q != self._q:
+            self._q, self._m = q, None
+        mf = self.cfg.window_s * rate / q
+        if self._m is None or abs(mf - self._m) > 0.75:
+            self._m = max(2, int(round(mf)))
+        return rate, self._m, dt * q, q
+
+    def _analyse(self, stamp: float, frac: tuple, tic) -> SpectraResult | None:
+        cfg, g = self.cfg, self._geo
+        self._stage = {}
+        order = self._order()
+        t_all = self._stamps[order]
+        if len(t_all) < 2:
+            return None
+        rate, m, dt, q = self._timing_grid(t_all)
+        span = (m - 1) * dt
+        if not self._bootstrapped:
+            if stamp - t_all[0] < span - 0.5 * dt / q:
+                return None
+            self._bootstrapped = True
+        ta = tic()
+        g0 = stamp - span
+        i0 = max(0, int(np.searchsorted(t_all, g0 + 1e-9 * dt, side="right")) - 1)
+        grid = stamp - (m - 1 - np.arange(m)) * dt
+        interp = _interp_matrix(t_all[i0:], grid)
+        used = np.flatnonzero(np.abs(interp).sum(axis=0) > 1e-12)      # frames the grid uses
+        interp = interp[:, used]
+        sl = order[i0:][used]
+        tw = t_all[i0:][used]
+        n = len(tw)
+        gap = float(np.max(np.diff(t_all[i0:]))) if len(t_all) - i0 > 1 else 0.0
+        spec, freqs = _dft_matrix(m, dt, cfg.decay_s)
+        lmat = (interp.T @ spec).astype(np.float32)                     # (N, 2F)
+        nb = len(freqs)
+
+        # Sample positions: anchor + per-direction trajectory offset + per-frame ego offset,
+        # clipped to the image (= replicated border).
+        s = np.clip((stamp - tw) / cfg.window_s, 0.0, _S_MAX)
+        pos = g.end_off[:, None, :] - g.disp[:, None, :] * s[None, :, None]   # (D, N, 2)
+        r = np.floor(pos).astype(np.int64)
+        frac_dn = (pos - r).astype(np.float32)        # the same for every anchor: bilinear
+        de = np.clip(self._egoi[sl] - self._egoi[self._head], -g.ego_lim, g.ego_lim)
+        idx = self._indices(r, de, sl)                                   # (A, D, N)
+        self._last_r, self._last_frac = r, frac_dn
+        valid = self._in_view(r, de)                                     # (K,)
+        sig = self._bilinear(idx, frac_dn).reshape(-1, n)                # (K, N)
+        tb = tic()
+        x = cv2.gemm(sig, lmat, 1.0, None, 0.0)                          # (K, 2F)
+        amp = np.sqrt(x[:, :nb] ** 2 + x[:, nb:] ** 2)
+        tc = tic()
+
+        status = self._resolvable(rate, m, dt, freqs)
+        if status == STATUS_OK:
+            max_gap = max(3.0 * dt / q, 0.35 * cfg.window_s)
+            if gap > max_gap:
+                status = f"frame gap of {gap:.2f} s in the window (limit {max_gap:.2f} s)"
+        sc = self._score(amp, x, freqs, dt, m, status == STATUS_OK, idx, lmat, sl, valid)
+        if status == STATUS_OK and len(sc["candidates"]) == 0:
+            status = STATUS_NO_CANDIDATE
+        self.last_status = status
+
+        # Geometry in source px (newest-image coordinates).
+        k = g.num_ops
+        end_w = (g.anchors[:, None, :] + g.end_off[None]).reshape(k, 2) + np.asarray(frac)
+        disp_k = np.tile(g.disp, (len(g.anchors), 1))
+        start_w = end_w - disp_k * float(np.clip((stamp - grid[0]) / cfg.window_s, 0, 1))
+        end_s = self._to_src(end_w)
+        td = tic()
+        self._stage = {"gather": tb - ta, "fft": tc - tb, "score": td - tc}
+        return SpectraResult(
+            stamp=stamp, image_size=g.src_size, freqs=freqs.astype(np.float32),
+            start=self._to_src(start_w), end=end_s, centre=end_s.copy(),
+            direction=np.tile(np.arange(g.num_dirs, dtype=np.int32), len(g.anchors)),
+            velocity=np.tile(g.unit, (len(g.anchors), 1)).astype(np.float32),
+            amplitude=amp.astype(np.float32, copy=False),
+            band_energy=sc["band_energy"], ratio=sc["ratio"], similarity=sc["similarity"],
+            kick_hz=sc["kick_hz"], score=sc["score"], candidates=sc["candidates"],
+            frame_rate=float(rate), status=status)
+
+    def _bilinear(self, idx: np.ndarray, frac: np.ndarray) -> np.ndarray:
+        """Samples at ``idx`` + the sub-pixel offset ``frac`` (D, N, 2), bilinear."""
+        ww = self._geo.work_size[0]
+        fx, fy = frac[..., 0][None], frac[..., 1][None]
+        flat = self._flat
+        top = np.take(flat, idx) * (1 - fx) + np.take(flat, idx + 1) * fx
+        bot = np.take(flat, idx + ww) * (1 - fx) + np.take(flat, idx + ww + 1) * fx
+        return top * (1 - fy) + bot * fy
+
+    def _in_view(self, r: np.ndarray, de: np.ndarray) -> np.ndarray:
+        """(K,) True where every sample of the operator saw its scene point inside the
+        frame: samples of content out of view (e.g. at the leading edge under a pan) are
+        clipped to the border and must not make a detection."""
+        g = self._geo
+        ww, wh = g.work_size
+        xs = r[..., 0] + de[None, :, 0]
+        ys = r[..., 1] + de[None, :, 1]
+        ax = g.anchors[:, 0][:, None]
+        ay = g.anchors[:, 1][:, None]
+        ok = ((ax + xs.min(axis=1)[None] >= 0) & (ax + xs.max(axis=1)[None] <= ww - 2)
+              & (ay + ys.min(axis=1)[None] >= 0) & (ay + ys.max(axis=1)[None] <= wh - 2))
+        return ok.reshape(-1)
+
+    def _indices(self, r: np.ndarray, de: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        """Flat buffer indices (A, D, N) for trajectory offsets ``r`` (D, N, 2), per-frame
+        ego offsets ``de`` (N, 2) and ring slots (N,). Indices are kept inside each
+        sample's frame; a position off the image reads a wrong pixel of that frame, which
+        only operators that ``_in_view`` rejects do."""
+        g = self._geo
+        ww, wh = g.work_size
+        hw = ww * wh
+        base = slots.astype(np.int64) * hw                               # (N,)
+        off = ((r[..., 1] + de[None, :, 1]) * ww + (r[..., 0] + de[None, :, 0])
+               + base[None, :]).astype(np.int32)                          # (D, N)
+        flat = self._anchor_flat[:, None, None] + off[None]               # (A, D, N)
+        # keep the 2x2 bilinear taps inside the frame
+        np.clip(flat, base.astype(np.int32), (base + hw - ww - 2).astype(np.int32), out=flat)
+        return flat
+
+    def _to_src(self, p_work: np.ndarray) -> np.ndarray:
+        g = self._geo
+        sx = g.src_size[0] / g.work_size[0]
+        sy = g.src_size[1] / g.work_size[1]
+        out = np.empty(p_work.shape, np.float32)
+        out[:, 0] = (p_work[:, 0] + 0.5) * sx - 0.5
+        out[:, 1] = (p_work[:, 1] + 0.5) * sy - 0.5
+        return out
+
+    def _resolvable(self, rate: float, m: int, dt: float, freqs: np.ndarray) -> str:
+        cfg = self.cfg
+        nyq = 0.5 / dt  # of the analysis grid (the frame rate's, or >= analysis_rate_hz / 2)
+        if nyq < cfg.band_hi_hz:
+            return (f"unresolvable: Nyquist {nyq:.2f} Hz (at {rate:.1f} fps) is below the kick "
+                    f"band top {cfg.band_hi_hz:g} Hz; need >= {2 * cfg.band_hi_hz:g} fps")
+        if m < 4:
+            return (f"unresolvable: only {m} frames in the {cfg.window_s:g} s window at "
+                    f"{rate:.1f} fps")
+        nband = int(self._band_masks(freqs, 1)[0].sum())
+        if nband < cfg.min_band_bins:
+            return (f"unresolvable: {m} frames at {rate:.1f} fps give {1 / (m * dt):.2f} Hz "
+                    f"bins, {nband} in the {cfg.band_lo_hz:g}-{cfg.band_hi_hz:g} Hz band "
+                    f"(need {cfg.min_band_bins}); lengthen window_s")
+        return STATUS_OK
+
+    def _band_masks(self, freqs: np.ndarray, harmonic: int = 1):
+        """(band, near) masks for the kick band times ``harmonic``: the bins within a
+        quarter bin of [h*lo, h*hi], and the out-of-band neighbours used for prominence
+        (every bin below, and above up to half a band width)."""
+        cfg = self.cfg
+        df = freqs[0] if len(freqs) else 1.0
+        tol = 0.25 * df
+        lo, hi = harmonic * cfg.band_lo_hz, harmonic * cfg.band_hi_hz
+        band = (freqs >= lo - tol) & (freqs <= hi + tol)
+        above = freqs > hi + tol
+        near = (~band) & (freqs <= hi + 0.5 * (hi - lo) + tol)
+        if harmonic == 1:
+            near |= freqs < lo - tol
+        else:  # below the harmonic band: its nearest bins only (the fundamental is there)
+            near |= (freqs < lo - tol) & (freqs >= lo - 0.5 * (hi - lo) - tol)
+        if not (near & above).any() and above.any():      # coarse bins: nearest above
+            near[np.argmax(above)] = True
+        return band, near
+
+    def _masks_for(self, freqs: np.ndarray) -> dict:
+        """Band/neighbour/high bin indices for these bins (cached per bin layout)."""
+        key = (len(freqs), round(float(freqs[0]), 9) if len(freqs) else 0.0)
+        cache = getattr(self, "_mask_cache", None)
+        if cache is not None and cache[0] == key:
+            return cache[1]
+        bands = []
+        top = np.zeros(len(freqs), bool)
+        for h, band, near in self._kick_bands(freqs):
+            top |= band
+            if band.any():
+                bands.append((h, np.flatnonzero(band), np.flatnonzero(near)))
+        above = (np.flatnonzero(freqs > freqs[top].max() + 1e-9) if top.any()
+                 else np.zeros(0, np.int64))
+        out = {"bands": bands, "above": above}
+        self._mask_cache = (key, out)
+        return out
+
+    def _kick_bands(self, freqs: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """[(harmonic, band, near)]: the fundamental band, plus the second harmonic's when
+        ``harmonic`` is on and it is resolved below Nyquist."""
+        out = [(1, *self._band_masks(freqs, 1))]
+        if self.cfg.harmonic:
+            band2, near2 = self._band_masks(freqs, 2)
+            if band2.sum() >= self.cfg.min_band_bins and near2.any():
+                out.append((2, band2, near2))
+        return out
+
+    def _reference_on(self, freqs: np.ndarray, m: int, dt: float) -> np.ndarray:
+        key = (len(freqs), round(float(freqs[0]), 6) if len(freqs) else 0.0, self.cfg)
+        if self._ref_cache is not None and self._ref_cache[0] == key:
+            return self._ref_cache[1]
+        if self._reference is None:
+            ref = _synthetic_kick_spectra(self.cfg, m, dt)
+        else:
+            rf, ra = self._reference.freqs, self._reference.amplitude
+            ref = np.interp(freqs, rf, ra, left=float(ra[0]), right=0.0)
+        self._ref_cache = (key, ref)
+        return ref
+
+    def _score(self, amp, x, freqs, dt, m, resolvable, idx, lmat, slots, valid) -> dict:
+        cfg, g = self.cfg, self._geo
+        k, nb = amp.shape
+        eps = np.float32(1e-6)
+        masks = self._masks_for(freqs)
+        peak = np.zeros(k, np.float32)
+        prom = np.zeros(k, np.float32)
+        pk = np.zeros(k, np.int64)
+        hsel = np.ones(k, np.float32)
+        band_e = np.zeros(k, np.float32)
+        for h, bi, near in masks["bands"]:
+            # peak over the band's few bins, column by column (fast for F_band ~ 3)
+            p_h = amp[:, bi[0]].copy()
+            j_h = np.full(k, bi[0], np.int64)
+            band_e += p_h * p_h
+            for c in bi[1:]:
+                col = amp[:, c]
+                band_e += col * col
+                better = col > p_h
+                p_h = np.where(better, col, p_h)
+                j_h[better] = c
+            n_h = amp[:, near].max(axis=1) if len(near) else np.zeros(k, np.float32)
+            prom_h = p_h / (n_h + eps)
+            # the band whose peak stands out more (the fundamental wins ties)
+            take = (prom_h * p_h > prom * peak) if h > 1 else np.ones(k, bool)
+            peak = np.where(take, p_h, peak)
+            prom = np.where(take, prom_h, prom)
+            pk = np.where(take, j_h, pk)
+            hsel = np.where(take, np.float32(h), hsel)
+        # parabolic refinement of the peak frequency from its two neighbour bins
+        rows = np.arange(k)
+        am = amp[rows, np.maximum(pk - 1, 0)]
+        ap = amp[rows, np.minimum(pk + 1, nb - 1)]
+        den = am - 2 * peak + ap
+        safe = np.abs(den) > 1e-12
+        off = np.where(safe, 0.5 * (am - ap) / np.where(safe, den, 1.0), 0.0)
+        off = np.where((pk > 0) & (pk < nb - 1), np.clip(off, -0.5, 0.5), 0.0)
+        kick = np.where(peak > 0, (freqs[pk] + off * freqs[0]) / hsel, 0.0)
+        above = masks["above"]
+        if len(above):
+            ah = amp[:, above]
+            high_e = np.einsum("kf,kf->k", ah, ah)
+        else:
+            high_e = np.zeros(k, np.float32)
+        ratio = np.minimum(band_e / (high_e + eps), np.float32(1e6))
+        sim_mask = freqs <= cfg.similarity_max_hz + 1e-9
+        ref = self._reference_on(freqs, m, dt)
+        sim = bhattacharyya(amp[:, sim_mask], ref[sim_mask])
+
+        ok_amp = (peak >= cfg.min_amplitude) & valid
+        na = len(g.anchors)
+        contrast = np.zeros(k)
+        novelty = np.full(k, np.nan)
+        if cfg.scoring == "ratio":
+            score = ratio
+            passing = ok_amp & (ratio >= cfg.ratio_threshold)
+        elif cfg.scoring == "bhattacharyya":
+            score = sim
+            passing = ok_amp & (sim >= cfg.similarity_threshold)
+        else:
+            # reference levels from the operators that saw the scene (in view)
+            pv = np.where(valid, peak, 0.0).astype(np.float32)
+            glob = float(np.partition(pv, k // 2)[k // 2])
+            if na >= 5:
+                per = pv.reshape(na, -1)
+                per_dir = np.partition(per, na // 2, axis=0)[na // 2]
+                base = np.maximum(np.tile(per_dir, na), glob)
+                if cfg.local_ring > 0:
+                    ring_d, ring_any = self._ring_median(pv)
+                    base = np.maximum(base, np.maximum(ring_d, 0.5 * ring_any))
+            else:
+                base = glob
+            contrast = peak / (base + max(cfg.min_amplitude, eps))
+            soft = (np.minimum(1.0, prom / max(cfg.min_prominence, eps))
+                    * np.minimum(1.0, sim / max(cfg.similarity_threshold, eps))
+                    * np.minimum(1.0, ratio / max(cfg.ratio_threshold, eps)))
+            score = contrast * soft ** 2
+            passing = (ok_amp & (prom >= cfg.min_prominence)
+                       & (sim >= cfg.similarity_threshold) & (ratio >= cfg.ratio_threshold)
+                       & (contrast >= cfg.min_contrast))
+            if cfg.min_novelty > 0 and passing.any():
+                passing, novelty = self._novelty_gate(passing, score, x, pk, idx, lmat, slots)
+        score = np.asarray(score, np.float32)
+        self.last_metrics = {"peak": peak, "prominence": prom, "similarity": sim,
+                             "ratio": ratio, "contrast": contrast, "novelty": novelty,
+                             "valid": valid, "score": score, "passing": passing}
+        if not resolvable:
+            passing = np.zeros(k, bool)
+        passing = self._persistence_gate(passing, self._frame_dt)
+        cands = self._select(score, passing)
+        return {"band_energy": band_e.astype(np.float32), "ratio": ratio.astype(np.float32),
+                "similarity": sim.astype(np.float32), "kick_hz": kick.astype(np.float32),
+                "score": score, "candidates": cands}
+
+    def _persistence_gate(self, passing: np.ndarray, frame_dt: float) -> np.ndarray:
+        """Keep operators whose anchor neighbourhood (3x3 anchors) has had a passing
+        operator for ``min_persistence_s``: a kick lasts, a passing edge or a textured
+        object sweeping by is a transient."""
+        g, cfg = self._geo, self.cfg
+        if cfg.min_persistence_s <= 0 or cfg.layout == "paper" or len(g.anchors) == 1:
+            return passing
+        ny, nx = g.grid_shape
+        now = passing.reshape(ny, nx, -1).any(axis=2)
+        pad = np.pad(now, 1)
+        near = np.zeros_like(now)
+        for oy in (0, 1, 2):
+            for ox in (0, 1, 2):
+                near |= pad[oy:oy + ny, ox:ox + nx]
+        last = self._persist if self._persist is not None else np.zeros((ny, nx))
+        # leaky: evidence accumulates while present and drains twice as fast when absent
+        self._persist = np.where(near, last + frame_dt, np.maximum(last - 2 * frame_dt, 0.0))
+        ok = self._persist.reshape(-1) >= cfg.min_persistence_s - 1e-9
+        return passing & np.repeat(ok, g.num_dirs)
+
+    def _ring_median(self, peak: np.ndarray) -> np.ndarray:
+        """Medians over the anchors on the square ring at grid distance ``local_ring``: of
+        the same direction's in-band peak, and of each ring anchor's best direction (both
+        (K,)). What the surroundings do (caustics, a textured floor swept by a moving
+        trajectory) rather than the whole frame."""
+        g = self._geo
+        ny, nx = g.grid_shape
+        grid = peak.reshape(ny, nx, -1)
+        r = min(self.cfg.local_ring, max(ny, nx) - 1)
+        pad = np.pad(grid, ((r, r), (r, r), (0, 0)), mode="symmetric")  # mirrored at edges
+        ring = [pad[r + oy:r + oy + ny, r + ox:r + ox + nx]
+                for oy in range(-r, r + 1) for ox in range(-r, r + 1)
+                if max(abs(oy), abs(ox)) == r]
+        stack = np.stack(ring)                                   # (R, ny, nx, D)
+        mid = len(ring) // 2
+        same = np.partition(stack, mid, axis=0)[mid].reshape(-1)
+        anyd = np.partition(stack.max(axis=3), mid, axis=0)[mid].reshape(-1)
+        return same, np.repeat(anyd, grid.shape[2])
+
+    def _novelty_gate(self, passing, score, x, pk, idx, lmat, slots) -> np.ndarray:
+        """Drop operators whose peak is explained by static texture along the trajectory.
+
+        The 'static' signal samples the NEWEST frame at each sample's scene position: what
+        the trajectory would see if nothing but the trajectory moved."""
+        cfg = self.cfg
+        cand = np.flatnonzero(passing)
+        if len(cand) > 64:
+            cand = cand[np.argsort(-score[cand])[:64]]
+            keep = np.zeros_like(passing)
+            keep[cand] = True
+            passing = keep
+        n = idx.shape[-1]
+        zero = np.zeros((n, 2), np.int64)
+        newest = np.full(n, self._head)
+        static_idx = self._indices(self._last_r, zero, newest).reshape(-1, n)[cand]
+        fr = self._last_frac[cand % self._geo.num_dirs]                    # (C, N, 2)
+        ww = self._geo.work_size[0]
+        fx, fy = fr[..., 0], fr[..., 1]
+        f = self._flat
+        stat = ((np.take(f, static_idx) * (1 - fx) + np.take(f, static_idx + 1) * fx) * (1 - fy)
+                + (np.take(f, static_idx + ww) * (1 - fx)
+                   + np.take(f, static_idx + ww + 1) * fx) * fy)
+        xs = stat @ lmat
+        nb = lmat.shape[1] // 2
+        rows = np.arange(len(cand))
+        p = pk[cand]
+        xo = x[cand]
+        re = xo[rows, p] - xs[rows, p]
+        im = xo[rows, nb + p] - xs[rows, nb + p]
+        full = np.hypot(xo[rows, p], xo[rows, nb + p])
+        nov = np.hypot(re, im) / np.maximum(full, 1e-9)
+        passing = passing.copy()
+        passing[cand[nov < cfg.min_novelty]] = False
+        novelty = np.full(len(passing), np.nan)
+        novelty[cand] = nov
+        return passing, novelty
+
+    def _select(self, score: np.ndarray, passing: np.ndarray) -> np.ndarray:
+        """Candidates best first: passing operators that are local maxima over anchors."""
+        cfg, g = self.cfg, self._geo
+        if not passing.any():
+            return np.zeros(0, np.int32)
+        na, nd = len(g.anchors), g.num_dirs
+        masked = np.where(passing, score, -np.inf).reshape(na, nd)
+        if cfg.layout == "paper" or na == 1:
+            order = np.flatnonzero(passing)
+            order = order[np.argsort(-score[order], kind="stable")]
+            return order[:cfg.max_candidates].astype(np.int32)
+        best_d = np.argmax(masked, axis=1)
+        best = masked[np.arange(na), best_d]
+        ny, nx = g.grid_shape
+        grid = best.reshape(ny, nx)
+        rad = cfg.nms_radius
+        padded = np.pad(grid, rad, constant_values=-np.inf)
+        neigh = np.full_like(grid, -np.inf)
+        for oy in range(-rad, rad + 1):
+            for ox in range(-rad, rad + 1):
+                if oy == 0 and ox == 0:
+                    continue
+                neigh = np.maximum(neigh, padded[rad + oy:rad + oy + ny, rad + ox:rad + ox + nx])
+        is_max = np.isfinite(grid) & (grid >= neigh)
+        anchors = np.flatnonzero(is_max.ravel())
+        anchors = anchors[np.argsort(-best[anchors], kind="stable")]
+        chosen: list[int] = []
+        for a in anchors:  # ties between equal neighbours: keep the first
+            ay, ax = divmod(int(a), nx)
+            if all(max(abs(ay - cy), abs(ax - cx)) > rad
+                   for cy, cx in (divmod(c, nx) for c in chosen)):
+                chosen.append(int(a))
+            if len(chosen) >= cfg.max_candidates:
+                break
+        return np.array([a * nd + best_d[a] for a in chosen], np.int32)
+
+
+# --------------------------------------------------------------------------- reference I/O
+
+
+def _checked_reference(freqs, amplitude, meta) -> Reference:
+    f = np.asarray(freqs, np.float64).ravel()
+    a = np.asarray(amplitude, np.float64).ravel()
+    if f.size < 2 or f.size != a.size:
+        raise ValueError(f"reference: need >= 2 (freq, amplitude) pairs of equal length, got "
+                         f"{f.size} and {a.size}")
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(a))):
+        raise ValueError("reference: values must be finite")
+    if np.any(np.diff(f) <= 0):
+        raise ValueError("reference: freqs_hz must be strictly increasing")
+    if np.any(a < 0) or a.sum() <= 0:
+        raise ValueError("reference: amplitudes must be >= 0 and not all zero")
+    return Reference(freqs=f, amplitude=a, meta=dict(meta or {}))
+
+
+def save_reference(path, freqs, amplitude, meta: dict | None = None,
+                   comment: str | None = None) -> None:
+    """Write a reference spectrum YAML: ``freqs_hz``, ``amplitude``, ``meta``; ``comment``
+    lines go at the top as YAML comments."""
+    import yaml
+
+    ref = _checked_reference(freqs, amplitude, meta)
+    doc = {"freqs_hz": [round(float(v), 6) for v in ref.freqs],
+           "amplitude": [round(float(v), 6) for v in ref.amplitude],
+           "meta": _plain(ref.meta)}
+    head = "# diver_follow reference amplitude spectrum (DC removed), for the Bhattacharyya " \
+           "score.\n# freqs_hz: bin frequencies (Hz); amplitude: mean amplitude per bin.\n"
+    if comment:
+        head += "".join(f"# {line}\n" for line in comment.splitlines())
+    text = head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=99)
+    Path(path).write_text(text)
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def load_reference(path) -> Reference:
+    """Read a reference spectrum YAML written by ``save_reference`` (ValueError if bad)."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"reference {path}: not valid YAML ({exc})") from exc
+    if not isinstance(doc, dict) or "freqs_hz" not in doc or "amplitude" not in doc:
+        raise ValueError(f"reference {path}: needs keys freqs_hz and amplitude")
+    try:
+        return _checked_reference(doc["freqs_hz"], doc["amplitude"], doc.get("meta") or {})
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"reference {path}: {exc}") from exc
+
+
+def default_reference_path() -> Path:
+    """config/reference_spectrum.yaml in the source tree (installed: share/diver_follow)."""
+    return Path(__file__).resolve().parent.parent / "config" / "reference_spectrum.yaml"
+
+
+def build_reference(frames: Sequence[np.ndarray], stamps: Sequence[float], roi,
+                    cfg: DetectorConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean amplitude spectrum of the stationary (toward/away) operator over an ROI.
+
+    ``roi`` = (x, y, w, h) in source px. Operators whose newest centre lies in the ROI are
+    averaged (the nearest one if none does), over every frame after the bootstrap.
+    Returns (freqs, amplitude) on the bins of the first result.
+    """
+    cfg = cfg if cfg is not None else DetectorConfig()
+    x0, y0, rw, rh = (float(v) for v in roi)
+    if rw <= 0 or rh <= 0:
+        raise ValueError(f"roi: width and height must be positive, got {roi!r}")
+    det = DirectionalDetector(cfg)
+    still = det.cfg.num_directions - 1
+    freqs_out, acc, count = None, None, 0
+    for img, t in zip(frames, stamps):
+        r = det.process(img, t)
+        if r is None or r.status.startswith("unresolvable"):
+            continue
+        ops = np.flatnonzero(r.direction == still)
+        c = r.centre[ops]
+        inside = ops[(c[:, 0] >= x0) & (c[:, 0] <= x0 + rw) & (c[:, 1] >= y0)
+                     & (c[:, 1] <= y0 + rh)]
+        if len(inside) == 0:
+            d = np.hypot(c[:, 0] - (x0 + rw / 2), c[:, 1] - (y0 + rh / 2))
+            inside = ops[[int(np.argmin(d))]]
+        spec = r.amplitude[inside].astype(np.float64).mean(axis=0)
+        if freqs_out is None:
+            freqs_out = r.freqs.astype(np.float64)
+            acc = np.zeros_like(freqs_out)
+        acc += np.interp(freqs_out, r.freqs, spec, right=0.0)
+        count += 1
+    if count == 0:
+        raise ValueError("build_reference: no result (too few frames for one window, or the "
+                         "frame rate cannot resolve the band)")
+    return freqs_out, acc / count
+
+
+__all__ = [
+    "DETECTOR_PARAMS", "DetectorConfig", "DirectionalDetector", "Direction", "Reference",
+    "SpectraResult", "STATUS_OK", "STATUS_NO_CANDIDATE", "bhattacharyya", "build_reference",
+    "default_reference_path", "direction_set", "load_reference", "save_reference",
+]
