@@ -81,9 +81,6 @@ def _fmt(v: float) -> str:
 def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, video=None,
               plot=None, progress=None, limit=None) -> TrackRun:
     src = open_source(source_path, fps=fps, topic=topic)
-    pipe = Pipeline(params_file=params)
-    run = TrackRun()
-    writer = None
     total = None
     if src.kind == "bag":
         from diver_follow.bags import BagError, open_bag
@@ -93,14 +90,29 @@ def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, vide
                 total = bag.counts.get(bag.camera_topic(topic))
         except BagError:
             total = None  # the same error is raised, with its message, when reading frames
-    bar = Progress(total, progress)
+    run = run_frames(src.frames(), params=params, video=video, video_fps=src.fps or 10.0,
+                     progress=Progress(total, progress), limit=limit)
+    if out_csv is not None:
+        write_csv(out_csv, run.rows)
+    if plot is not None:
+        write_plot(plot, run)
+    return run
+
+
+def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
+               limit=None) -> TrackRun:
+    """The offline loop over ``(index, stamp, image)``: the same detector and tracker
+    objects the nodes run, one call each per frame."""
+    pipe = Pipeline(params_file=params)
+    run = TrackRun()
+    writer = None
+    bar = progress or Progress(None, False)
     t0 = time.perf_counter()
     try:
-        for i, stamp, img in src.frames():
+        for i, stamp, img in frames:
             if limit is not None and i >= limit:
                 break
-            lum = to_luminance(img)
-            out = pipe.step(lum, stamp)
+            out = pipe.step(to_luminance(img), stamp)
             est = out.estimate
             run.frames += 1
             if run.first_stamp is None:
@@ -118,17 +130,13 @@ def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, vide
             if out.spectra is not None:
                 _keep_best(run, out.spectra, i)
             if video is not None:
-                writer = _write_video_frame(writer, video, img, out, src.fps or 10.0)
+                writer = _write_video_frame(writer, video, img, out, video_fps)
             bar.update(run.frames, f"{est.state}")
     finally:
         bar.close()
         if writer is not None:
             writer.release()
     run.seconds = time.perf_counter() - t0
-    if out_csv is not None:
-        write_csv(out_csv, run.rows)
-    if plot is not None:
-        write_plot(plot, run)
     return run
 
 

@@ -1,0 +1,73 @@
+"""``diver-follow results``: the README's results table. Every bag in ``bags/`` and every
+scene type the generator makes (rendered afresh, seed 1, so not the bags' seed 0), run
+through the offline pipeline (the nodes' detector and tracker code) and scored."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from diver_follow.evaluate import GTFrame, evaluate
+from diver_follow.offline import run_frames
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _gt(frames_truth) -> dict[int, GTFrame]:
+    return {i: GTFrame([tuple(d.box) for d in t.divers], [tuple(d.centre) for d in t.divers])
+            for i, t in enumerate(frames_truth)}
+
+
+def score_bag(bag: Path, params=None) -> dict:
+    from diver_follow.bags import iter_images, read_truth
+
+    truth = [f.truth for f in read_truth(bag)]
+    frames = ((i, s, img) for i, (s, img, _) in enumerate(iter_images(bag)))
+    run = run_frames(frames, params=params)
+    return evaluate(run.rows, _gt(truth))
+
+
+def score_scene(name: str, seconds: float, seed: int = 1, fps: float = 10.0,
+                params=None) -> dict:
+    from diver_follow.footage import render_scene
+
+    truth = []
+
+    def frames():
+        for f in render_scene(name, seed=seed, fps=fps, duration=seconds):
+            truth.append(f.truth)
+            yield f.index, f.stamp, f.image
+
+    run = run_frames(frames(), params=params)
+    return evaluate(run.rows, _gt(truth))
+
+
+def _cell(v, pct=False, unit=""):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return f"{100 * v:.1f}%" if pct else f"{v:.2f}{unit}"
+
+
+def results_table(seconds: float = 20.0, as_json: bool = False, params=None) -> str:
+    from diver_follow.footage import SCENES
+
+    rows = []
+    for bag in sorted(p for p in (ROOT / "bags").iterdir() if p.is_dir()):
+        rows.append((f"bag {bag.name}", score_bag(bag, params)))
+    for name in SCENES:
+        rows.append((f"scene {name}", score_scene(name, seconds, params=params)))
+    if as_json:
+        return json.dumps({k: {a: b for a, b in v.items() if not a.startswith("_")}
+                           for k, v in rows}, indent=2)
+    out = ["| footage (SYNTHETIC) | frames | hit rate | centre error median | acquire after "
+           "window | re-acq. | false-track /1000 | fragments |",
+           "|---|---|---|---|---|---|---|---|"]
+    for name, r in rows:
+        ce = (r.get("centre_error_px") or {}).get("median")
+        ra = r.get("reacquire_s") or {}
+        out.append(f"| {name} | {r['frames']} | {_cell(r.get('hit_rate'), pct=True)} | "
+                   f"{_cell(ce, unit=' px')} | {_cell(r.get('acquire_after_window_s'), unit=' s')}"
+                   f" | {ra.get('count', 0)} | {_cell(r.get('false_track_per_1000'))} | "
+                   f"{r['fragments']} |")
+    return "\n".join(out)
