@@ -132,7 +132,7 @@ def run_demo(a) -> int:
     try:
         # stamp of each camera frame -> wall time it was published, for latency
         sent: dict[int, float] = {}
-        arrivals: dict[str, dict[int, float]] = {t: {} for t in OUTPUTS}
+        arrivals: dict[str, dict[int, list[float]]] = {t: {} for t in OUTPUTS}
         player = BagPlayer(bag, rate=a.rate, clock=True, decompress=True,
                            on_image_sent=lambda m: sent.__setitem__(_stamp_ns(m),
                                                                     time.monotonic()))
@@ -194,12 +194,24 @@ def _arrival_logger(arrivals):
             m = deserialize_message(data, classes[topic])
         except Exception:  # unreadable: it was still recorded and counted
             return
-        arrivals[topic].setdefault(_stamp_ns(m), now)
+        arrivals[topic].setdefault(_stamp_ns(m), []).append(now)
     return on_message
 
 
-def _latency(sent, arr) -> dict | None:
-    lat = [1e3 * (arr[s] - sent[s]) for s in arr if s in sent]
+def _latency(sent, arr, after=None) -> dict | None:
+    """Per frame stamp: output arrival - frame publish (ms). With ``after``, only outputs
+    that arrived after that stage's output for the same frame (the servo's timer also
+    stamps commands with the clock, which under sim time equals a frame stamp)."""
+    lat = []
+    for s, times in arr.items():
+        if s not in sent:
+            continue
+        if after is not None:
+            if s not in after:
+                continue
+            times = [t for t in times if t >= after[s][0]]
+        if times:
+            lat.append(1e3 * (times[0] - sent[s]))
     if not lat:
         return None
     lat = np.asarray(lat)
@@ -222,14 +234,16 @@ def report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall) -> in
     for line in res["lines"]:
         print(line)
     print("latency, camera frame published -> output received (wall clock, ms):")
-    for t, label in (("/diver/spectra", "detector"), ("/diver/track", "detector+tracker"),
-                     ("/cmd_thrust", "image to thrust")):
-        lt = _latency(sent, arrivals[t])
+    for t, label, after in (("/diver/spectra", "detector", None),
+                            ("/diver/track", "detector+tracker", None),
+                            ("/cmd_thrust", "image to thrust", arrivals["/diver/track"])):
+        lt = _latency(sent, arrivals[t], after)
         if lt:
             print(f"  {label:17s} median {lt['median_ms']:.1f}  p99 {lt['p99_ms']:.1f} "
                   f"(n={lt['n']})")
     print("node exit codes: " + ", ".join(f"{n}={c}" for n, c in codes.items()))
-    ok = (all(counts.get(t, 0) > 0 for t in OUTPUTS)
+    needed = ("/diver/spectra", "/diver/track", "/cmd_thrust")  # position: only if tracked
+    ok = (all(counts.get(t, 0) > 0 for t in needed)
           and all(c in (0, -2, 130) for c in codes.values()))
     print("demo: OK" if ok else "demo: FAILED (see the logs in the output folder)")
     return 0 if ok else 1
