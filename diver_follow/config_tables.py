@@ -78,10 +78,11 @@ def node_tables() -> dict[str, list[tuple[list[ParamSpec], type]]]:
     return tables
 
 
-HEADER = """# diver_follow parameters: one block per node, one comment per key (meaning; unit; range;
-# default). Generated from the tables in the code by `diver-follow params`; a test keeps
-# this file equal to them. Floats must be written with a decimal point where ROS reads
-# the file directly (a node built from these tables also accepts an integer for a float).
+HEADER = """\
+# diver_follow parameters: one block per node, one comment per key (meaning; unit;
+# range; default). Generated from the tables in the code by `diver-follow params`; a
+# test keeps this file equal to them. Write floats with a decimal point (the nodes also
+# accept an integer for a float, other ROS tools may not).
 """
 
 

@@ -58,3 +58,58 @@ def draw_track(canvas: np.ndarray, state: str, x: float, y: float,
     cv2.putText(canvas, f"{state} {label}", (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, col, 2,
                 cv2.LINE_AA)
     return canvas
+
+
+def geometry_figure(path, background: np.ndarray | None = None) -> None:
+    """The README's picture of the operator geometry: (left) the paper layout's 17
+    trajectories over a frame, (right) the grid layout: anchors and the 17 operator shapes
+    of one anchor, magnified 3x."""
+    from diver_follow.params import build_config
+    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig, direction_set
+
+    w, h = 768, 576
+    panels = []
+    for layout in ("paper", "grid"):
+        canvas = (background.copy() if background is not None
+                  else np.full((h, w, 3), 60, np.uint8))
+        cfg = build_config(DetectorConfig, DETECTOR_PARAMS, {"layout": layout})
+        dirs = direction_set(cfg, w, h)
+        if layout == "paper":
+            for d in dirs:
+                p0 = (int(d.start[0] * w), int(d.start[1] * h))
+                p1 = (int(d.end[0] * w), int(d.end[1] * h))
+                if p0 == p1:
+                    cv2.circle(canvas, p1, 10, (0, 255, 255), 2, cv2.LINE_AA)
+                else:
+                    cv2.arrowedLine(canvas, p0, p1, (0, 255, 255), 2, cv2.LINE_AA,
+                                    tipLength=0.04)
+            title = f"paper layout: {len(dirs)} trajectories (Fig. 4)"
+        else:
+            det_ops = _grid_anchors(cfg, w, h)
+            for ax, ay in det_ops:
+                cv2.circle(canvas, (int(ax), int(ay)), 3, (0, 200, 0), -1, cv2.LINE_AA)
+            cx, cy = w // 2, h // 2
+            for d in dirs:
+                p0 = (int(cx + 3 * d.start[0] * w), int(cy + 3 * d.start[1] * h))
+                if p0 == (cx, cy):
+                    cv2.circle(canvas, (cx, cy), 8, (0, 255, 255), 2, cv2.LINE_AA)
+                else:
+                    cv2.arrowedLine(canvas, p0, (cx, cy), (0, 255, 255), 2, cv2.LINE_AA,
+                                    tipLength=0.15)
+            title = (f"grid layout: {len(det_ops)} anchors x {len(dirs)} directions "
+                     "(one anchor, 3x)")
+        cv2.putText(canvas, title, (12, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.75, (255, 255, 255),
+                    2, cv2.LINE_AA)
+        panels.append(cv2.resize(canvas, (w // 2, h // 2), interpolation=cv2.INTER_AREA))
+    cv2.imwrite(str(path), np.hstack(panels))
+
+
+def _grid_anchors(cfg, w, h):
+    from diver_follow.spectra import DirectionalDetector
+
+    det = DirectionalDetector(cfg)
+    det.process(np.zeros((h, w), np.uint8), 0.0)
+    ops = det.operators()
+    if ops is None:
+        return []
+    return sorted({(round(float(x)), round(float(y))) for x, y in ops["end"]})
