@@ -1,5 +1,7 @@
-"""``diver-follow``: the user's tool. Subcommands import what they need lazily, so
-``diver-follow --help`` is instant and the offline commands never start ROS."""
+"""diver-follow: find, track and follow a scuba diver by its flipper kick.
+
+Subcommands import what they need lazily, so ``--help`` is instant and the offline
+commands (track, evaluate, results, synth, reference, params) never start ROS."""
 
 from __future__ import annotations
 

@@ -1,0 +1,44 @@
+"""``diver-follow synth --out``: write a SYNTHETIC scene as a bag, a video or images,
+always with its ground truth (in the bag's /ground_truth topic, or a CSV beside)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+
+
+def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool = False) -> int:
+    from diver_follow.footage import Frame, get_scene, render_scene, write_truth_csv
+
+    get_scene(scene)  # a clear error for an unknown scene name, before any work
+    out = Path(out)
+    frames = render_scene(scene, seed=seed, fps=fps, duration=duration)
+    if images:
+        out.mkdir(parents=True, exist_ok=True)
+        kept = []
+        for f in frames:
+            cv2.imwrite(str(out / f"frame_{f.index:05d}.png"), f.image)
+            kept.append(Frame(f.index, f.stamp, None, f.truth))  # truth only, no pixels
+        write_truth_csv(out / "ground_truth.csv", kept)
+        return len(kept)
+    if out.suffix.lower() in (".mp4", ".avi"):
+        out.parent.mkdir(parents=True, exist_ok=True)
+        writer, kept = None, []
+        for f in frames:
+            if writer is None:
+                h, w = f.image.shape[:2]
+                fourcc = cv2.VideoWriter_fourcc(*("mp4v" if out.suffix == ".mp4" else "MJPG"))
+                writer = cv2.VideoWriter(str(out), fourcc, float(fps), (w, h))
+                if not writer.isOpened():
+                    raise OSError(f"{out}: OpenCV cannot write this video")
+            writer.write(f.image)
+            kept.append(Frame(f.index, f.stamp, None, f.truth))  # truth only, no pixels
+        if writer is not None:
+            writer.release()
+        write_truth_csv(out.with_suffix(".gt.csv"), kept)
+        return len(kept)
+    from diver_follow.bags import write_scene_bag
+
+    counts = write_scene_bag(out, frames, scene=scene, seed=seed)
+    return max(counts.values()) if counts else 0
