@@ -1,0 +1,177 @@
+"""The user's tool: synth -> track (video, image folder, bag) -> evaluate, clear errors,
+and the nodes on a bag giving the same track as `diver-follow track` on that bag."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from diver_follow.offline import CSV_COLUMNS, run_track
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def cli(*args, check=True):
+    r = subprocess.run([sys.executable, "-m", "diver_follow.cli", *map(str, args)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    if check:
+        assert r.returncode == 0, r.stdout + r.stderr
+    return r
+
+
+def read_rows(path):
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        return header, list(reader)
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory):
+    d = tmp_path_factory.mktemp("footage")
+    cli("synth", "--scene", "pool_away", "--duration", "4", "--out", d / "clip.mp4")
+    cli("synth", "--scene", "pool_away", "--duration", "4", "--images", "--out", d / "imgs")
+    cli("synth", "--scene", "pool_away", "--duration", "4", "--out", d / "bag")
+    return d
+
+
+@pytest.mark.parametrize("source,extra", [("clip.mp4", []), ("imgs", ["--fps", "10"]),
+                                          ("bag", [])])
+def test_track_writes_the_csv_columns(footage, tmp_path, source, extra):
+    out = tmp_path / "t.csv"
+    r = cli("track", footage / source, "--out", out, "--no-progress", *extra)
+    assert "frames: 40" in r.stdout and "first acquisition" in r.stdout
+    header, rows = read_rows(out)
+    assert tuple(header) == CSV_COLUMNS
+    assert len(rows) == 40
+    for row in rows:
+        assert row[2] in ("searching", "tracking", "lost")
+        if row[2] == "searching":
+            assert row[3] == row[4] == ""
+
+
+def test_evaluate_generator_and_mot_ground_truth(footage, tmp_path):
+    out = tmp_path / "t.csv"
+    cli("track", footage / "clip.mp4", "--out", out, "--no-progress")
+    r = cli("evaluate", out, "--gt", footage / "clip.gt.csv", "--json")
+    import json
+
+    res = json.loads(r.stdout)
+    assert res["frames"] == 40 and res["diver_frames"] == 40
+    # the same truth in MOTChallenge form (1-based frames, no header)
+    gt_rows = list(csv.DictReader(open(footage / "clip.gt.csv")))
+    mot = tmp_path / "gt.txt"
+    mot.write_text("".join(f"{int(g['frame']) + 1},{g['id']},{g['x']},{g['y']},{g['w']},"
+                           f"{g['h']},1,-1,-1,-1\n" for g in gt_rows if g["id"]))
+    r2 = cli("evaluate", out, "--gt", mot, "--json")
+    assert json.loads(r2.stdout)["diver_frames"] == 40
+    assert json.loads(r2.stdout)["hit_rate"] == res["hit_rate"]
+    # evaluate straight from a bag uses the bag's own ground truth
+    r3 = cli("evaluate", footage / "bag", "--json")
+    assert json.loads(r3.stdout)["diver_frames"] == 40
+
+
+def test_evaluate_scores_a_perfect_and_a_wrong_track(tmp_path):
+    from diver_follow.evaluate import GTFrame, evaluate
+
+    gt = {i: GTFrame([(100, 100, 50, 50)], [(125, 125)]) for i in range(20)}
+    gt.update({i: GTFrame([], []) for i in range(20, 30)})
+    good = [{"frame": i, "stamp": str(i / 10), "state": "tracking" if i >= 5 else "searching",
+             "x": "125" if i >= 5 else "", "y": "125" if i >= 5 else ""} for i in range(30)]
+    res = evaluate(good, gt, window_s=0.0)
+    assert res["hit_rate"] == 1.0 and res["time_to_acquire_s"] == pytest.approx(0.5)
+    assert res["false_track_per_1000"] == 1000.0  # tracking on the 10 no-diver frames
+    bad = [dict(r, x="400" if r["x"] else "", y="400" if r["y"] else "") for r in good]
+    assert evaluate(bad, gt)["hit_rate"] == 0.0
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["track", "/no/such/thing"], "no such file"),
+    (["evaluate", "/no/such.csv", "--gt", "/no/gt.csv"], "not found"),
+    (["track", "package.xml"], "not a rosbag2 folder"),
+])
+def test_wrong_paths_give_one_clear_line(args, needle):
+    r = cli(*args, check=False)
+    assert r.returncode == 2
+    assert needle in r.stderr and "Traceback" not in r.stderr
+
+
+def test_unreadable_video_is_a_clear_error(tmp_path):
+    bad = tmp_path / "broken.mp4"
+    bad.write_bytes(b"\0garbage" * 100)
+    r = cli("track", bad, check=False)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and str(bad) in r.stderr
+
+
+def test_params_prints_the_yaml():
+    r = cli("params")
+    assert r.stdout == (ROOT / "config" / "diver_follow.yaml").read_text()
+
+
+def _blob_bag(path, n=45, fps=10.0):
+    """A bag of a simple kicking blob (so that the track is non-trivial)."""
+    from diver_follow.bags import write_scene_bag
+    from diver_follow.footage import Frame, FrameTruth
+
+    sys.path.insert(0, str(ROOT / "test"))
+    from test_node_pipeline import kicking_frame
+
+    import cv2
+
+    frames = [Frame(k, k / fps, cv2.cvtColor(kicking_frame(k), cv2.COLOR_GRAY2BGR),
+                    FrameTruth()) for k in range(n)]
+    write_scene_bag(path, frames, compressed=False, scene="test_blob", seed=0)
+
+
+def test_nodes_on_a_bag_give_the_same_track_as_track(tmp_path, ros_context, executor, spin):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Image
+
+    from diver_follow import image as im
+    from diver_follow import wire
+    from diver_follow.bags import iter_images
+    from diver_follow.nodes.common import CAMERA_QOS, STREAM_QOS, header_at
+    from diver_follow.nodes.detector import DetectorNode
+    from diver_follow.nodes.tracker import TrackerNode
+
+    bag = tmp_path / "blob"
+    _blob_bag(bag)
+    offline = run_track(bag, progress=False).rows
+    det = DetectorNode(context=ros_context,
+                       parameter_overrides=[Parameter("queue_depth", value=100)])
+    trk = TrackerNode(context=ros_context)
+    io = Node("equiv_io", context=ros_context)
+    pub = io.create_publisher(Image, "image", CAMERA_QOS)
+    tracks = {}
+    io.create_subscription(DiagnosticArray, "diver/track",
+                           lambda m: tracks.setdefault(round(wire.stamp_to_sec(
+                               m.header.stamp), 6), wire.decode_track(m)), STREAM_QOS)
+    for n in (det, trk, io):
+        executor.add_node(n)
+    assert spin(executor, lambda: pub.get_subscription_count() > 0, 5)
+    for stamp, img, _ in iter_images(bag):
+        lum = img if img.ndim == 2 else img[:, :, 0]
+        before = det.frames_done + det.rejected
+        pub.publish(im.numpy_to_image(np.ascontiguousarray(lum), "mono8",
+                                      header=header_at(stamp, "camera")))
+        # one frame at a time, as the offline loop does
+        spin(executor, lambda: det.frames_done + det.rejected > before
+             or det.last_status.startswith("bootstrapping"), 5)
+        spin(executor, lambda: round(stamp, 6) in tracks or det.frames_done == 0, 5)
+    compared = 0
+    for row in offline:
+        t = tracks.get(round(float(row["stamp"]), 6))
+        if t is None:
+            assert row["state"] == "searching"  # bootstrapping: the nodes say nothing yet
+            continue
+        assert t.state == row["state"], (row, t)
+        if row["x"]:
+            assert t.x == pytest.approx(float(row["x"]), abs=0.01)
+            assert t.y == pytest.approx(float(row["y"]), abs=0.01)
+        compared += 1
+    assert compared > 10 and any(r["state"] == "tracking" for r in offline)
