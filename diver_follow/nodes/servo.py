@@ -58,7 +58,8 @@ class ServoNode(Node):
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f"servo ready: {self.sub.topic_name} -> {self.pub.topic_name}, "
-            f"{'ENABLED' if self.ctl.enabled else 'disabled'} (service {self.srv.srv_name})")
+            f"{'ENABLED' if self.ctl.enabled else 'disabled'} "
+            f"(service {self.resolve_service_name('~/enable')})")
 
     def _on_core(self, cfg, changed):
         self.ctl.set_config(cfg)  # ValueError -> the change is rejected with the reason
