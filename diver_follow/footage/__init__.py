@@ -1,0 +1,59 @@
+"""SYNTHETIC dive footage with ground truth (generated, not filmed).
+
+Scenes imitate the pool and open-ocean footage of Sattar & Dudek's diver-following work
+(768x576, ~10 fps, lossy compression): a scuba diver with a 1-2 Hz flutter kick, lane
+markers, caustics, haze, particles, camera shake, and negatives without a diver.
+"""
+
+from .camera import Camera, CameraPose
+from .render import World, render_scene
+from .scene import (
+    SCENES,
+    BoxObject,
+    BubbleStream,
+    CameraPath,
+    DiverSpec,
+    FishSchool,
+    HullShadow,
+    Kelp,
+    SceneSpec,
+    WaterSpec,
+    get_scene,
+)
+from .sheets import contact_sheet, make_default_bags
+from .truth import (
+    CSV_HEADER,
+    DIRECTIONS,
+    DiverTruth,
+    Frame,
+    FrameTruth,
+    read_truth_csv,
+    write_truth_csv,
+)
+
+__all__ = [
+    "CSV_HEADER",
+    "DIRECTIONS",
+    "SCENES",
+    "BoxObject",
+    "BubbleStream",
+    "Camera",
+    "CameraPath",
+    "CameraPose",
+    "DiverSpec",
+    "DiverTruth",
+    "FishSchool",
+    "Frame",
+    "FrameTruth",
+    "HullShadow",
+    "Kelp",
+    "SceneSpec",
+    "WaterSpec",
+    "World",
+    "contact_sheet",
+    "get_scene",
+    "make_default_bags",
+    "read_truth_csv",
+    "render_scene",
+    "write_truth_csv",
+]

@@ -1,0 +1,480 @@
+"""Scene specifications for the synthetic dive footage (all of it is made up, not filmed).
+
+A ``SceneSpec`` says what is in the water and how the camera moves; ``World`` (in
+``render.py``) turns it into frames. Lengths are metres, times seconds, angles radians,
+colours BGR floats in 0..1 (albedo for objects, radiance for water). World frame: X right,
+Y depth (down), Z forward; see ``camera.py``.
+
+The stock scenes in ``SCENES`` imitate the two kinds of footage in Sattar & Dudek's
+diver-tracking paper (pool and open ocean, 768x576, about 10 fps, lossy compression):
+each keeps the nuisances that made the real footage hard.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Union
+
+import numpy as np
+
+from .camera import CameraPose
+
+BGR = tuple[float, float, float]
+#: (t, x, y, z) waypoints; linear in between, extrapolated with the last segment's velocity
+Waypoints = tuple[tuple[float, float, float, float], ...]
+
+
+@dataclass(frozen=True)
+class DiverSpec:
+    """A scuba diver swimming along ``path`` with a flutter kick at ``kick_hz``.
+
+    The legs kick in antiphase; ``kick_amp`` scales the sweep. ``bubbles`` releases an
+    exhalation burst every ``breath_s`` seconds from the regulator (they rise outside
+    the diver's truth box). ``facing`` is the heading used while the diver hovers.
+    """
+
+    id: int
+    path: Waypoints
+    kick_hz: float = 1.4
+    kick_amp: float = 1.0
+    suit: BGR = (0.07, 0.07, 0.08)
+    bcd: BGR = (0.30, 0.12, 0.05)
+    tank: BGR = (0.62, 0.64, 0.66)
+    fins: BGR = (0.05, 0.72, 0.92)
+    scale: float = 1.0
+    bubbles: bool = True
+    breath_s: float = 4.0
+    meander: float = 0.12
+    facing: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class WaterSpec:
+    """The environment: water optics, the bottom, light, particles, camera degradations.
+
+    ``beta`` is the per-channel attenuation (1/m) and ``veil`` the radiance of the water
+    looking horizontally; ``floor_depth`` None means open water with no visible bottom.
+    ``noise`` is the sensor noise sigma in grey levels, ``blur`` the optical blur sigma
+    in pixels, ``jpeg_quality`` the lossy round trip applied to every frame (None: off).
+    """
+
+    kind: str = "pool"
+    beta: BGR = (0.06, 0.075, 0.32)
+    veil: BGR = (0.62, 0.50, 0.18)
+    veil_gradient: float = 0.55
+    light: float = 1.45
+    floor_depth: Optional[float] = 4.5
+    floor_colour: BGR = (0.70, 0.68, 0.62)
+    lane_colour: BGR = (0.22, 0.10, 0.06)
+    lane_spacing: float = 2.5
+    lane_width: float = 0.25
+    lane_offset: float = 0.6
+    tile: float = 0.25
+    grout: float = 0.18
+    caustics: float = 0.0
+    god_rays: float = 0.0
+    light_var: float = 0.03
+    particles: int = 0
+    particle_colour: BGR = (0.95, 0.95, 0.9)
+    current: tuple[float, float, float] = (0.04, 0.01, 0.0)
+    noise: float = 2.0
+    blur: float = 0.7
+    vignette: float = 0.25
+    jpeg_quality: Optional[int] = 72
+
+
+@dataclass(frozen=True)
+class CameraPath:
+    """Scripted camera motion (the open-loop footage; a simulator replaces it).
+
+    ``velocity`` is world m/s; ``pan_*`` a yaw oscillation, ``sway_*`` a sideways one
+    (m); ``shake`` / ``shake_pos`` the amplitude of smooth random jitter made of
+    sinusoids between 0.3 and 3 Hz (rad / m); ``bob_*`` a periodic pitch oscillation
+    like a legged robot's gait. ``follow`` turns the camera toward that diver id with
+    ``follow_gain`` (0..1) and a ``follow_lag`` in seconds, like an imperfect follower.
+    """
+
+    start: CameraPose = CameraPose()
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rate: float = 0.0
+    pan_amp: float = 0.0
+    pan_hz: float = 0.0
+    sway_amp: float = 0.0
+    sway_hz: float = 0.0
+    shake: float = 0.0
+    shake_pos: float = 0.0
+    bob_amp: float = 0.0
+    bob_hz: float = 0.0
+    follow: Optional[int] = None
+    follow_gain: float = 0.0
+    follow_lag: float = 1.0
+
+
+@dataclass(frozen=True)
+class BoxObject:
+    """A rigid dark box (crate / small ROV) moving along ``path`` and rocking slowly."""
+
+    path: Waypoints
+    size: tuple[float, float, float] = (1.0, 0.55, 0.5)
+    colour: BGR = (0.10, 0.10, 0.11)
+    top_colour: BGR = (0.22, 0.22, 0.24)
+    rock_amp: float = 0.08
+    rock_hz: float = 0.35
+    yaw: float = 0.0
+    spin_rate: float = 0.0
+
+
+@dataclass(frozen=True)
+class HullShadow:
+    """The soft shadow of a boat hull or raft gliding over the bottom.
+
+    ``path`` holds (t, x, 0, z) points on the floor.
+    """
+
+    path: Waypoints
+    length: float = 6.0
+    width: float = 2.2
+    darkness: float = 0.45
+    heading: float = 0.4
+
+
+@dataclass(frozen=True)
+class Kelp:
+    """Fronds anchored on the bottom that sway with the surge (slow) and flutter (tips)."""
+
+    count: int = 12
+    x_range: tuple[float, float] = (-5.0, 5.0)
+    z_range: tuple[float, float] = (4.0, 10.0)
+    height: tuple[float, float] = (1.8, 3.6)
+    sway_hz: tuple[float, float] = (0.10, 0.25)
+    sway_amp: float = 0.35
+    flutter_hz: tuple[float, float] = (0.7, 1.4)
+    flutter_amp: float = 0.06
+    colour: BGR = (0.08, 0.26, 0.30)
+    width: float = 0.06
+
+
+@dataclass(frozen=True)
+class FishSchool:
+    """A school of small silvery fish following ``path``; tails beat at ``tail_hz``.
+
+    Small fish beat their tails at several Hz, which a 10 fps camera aliases.
+    """
+
+    path: Waypoints
+    count: int = 40
+    spread: tuple[float, float, float] = (1.4, 0.5, 0.9)
+    length: float = 0.2
+    tail_hz: tuple[float, float] = (4.0, 7.0)
+    colour: BGR = (0.70, 0.72, 0.68)
+
+
+@dataclass(frozen=True)
+class BubbleStream:
+    """Bursts of rising bubbles from ``origin`` (a diver out of view, a vent)."""
+
+    origin: tuple[float, float, float]
+    period_s: float = 4.0
+    count: int = 14
+    rise: tuple[float, float] = (0.25, 0.55)
+    radius: tuple[float, float] = (0.004, 0.012)
+
+
+SceneObject = Union[BoxObject, HullShadow, Kelp, FishSchool, BubbleStream]
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    name: str
+    description: str
+    water: WaterSpec
+    camera: CameraPath
+    divers: tuple[DiverSpec, ...] = ()
+    objects: tuple[SceneObject, ...] = ()
+    duration: float = 20.0
+    hard: str = ""
+    tags: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def negative(self) -> bool:
+        return not self.divers
+
+
+def path_position(path: Waypoints, t: float) -> np.ndarray:
+    """Position on a waypoint path at time ``t`` (linear, extrapolated at both ends)."""
+    if not path:
+        raise ValueError("empty path")
+    if len(path) == 1:
+        return np.array(path[0][1:], dtype=np.float64)
+    ts = [p[0] for p in path]
+    if t <= ts[0]:
+        i = 0
+    elif t >= ts[-1]:
+        i = len(path) - 2
+    else:
+        i = max(0, min(len(path) - 2, int(np.searchsorted(ts, t, side="right")) - 1))
+    t0, t1 = ts[i], ts[i + 1]
+    p0 = np.array(path[i][1:], dtype=np.float64)
+    p1 = np.array(path[i + 1][1:], dtype=np.float64)
+    a = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+    return p0 + a * (p1 - p0)
+
+
+# --------------------------------------------------------------------------- stock scenes
+
+POOL = WaterSpec(kind="pool", caustics=0.55, particles=60, light_var=0.03, jpeg_quality=72)
+
+OCEAN = WaterSpec(
+    kind="ocean",
+    beta=(0.15, 0.12, 0.42),
+    veil=(0.46, 0.47, 0.15),
+    veil_gradient=0.8,
+    light=1.6,
+    floor_depth=10.0,
+    floor_colour=(0.45, 0.62, 0.66),
+    caustics=0.0,
+    god_rays=0.35,
+    light_var=0.12,
+    particles=650,
+    particle_colour=(0.85, 0.95, 0.90),
+    current=(0.08, 0.015, 0.03),
+    noise=3.0,
+    blur=1.0,
+    vignette=0.35,
+    jpeg_quality=65,
+)
+
+MURKY = WaterSpec(
+    kind="ocean",
+    beta=(0.21, 0.17, 0.50),
+    veil=(0.40, 0.44, 0.15),
+    veil_gradient=0.9,
+    light=1.6,
+    floor_depth=None,
+    god_rays=0.25,
+    light_var=0.15,
+    particles=850,
+    particle_colour=(0.80, 0.95, 0.90),
+    current=(-0.05, 0.02, -0.04),
+    noise=3.5,
+    blur=1.2,
+    vignette=0.4,
+    jpeg_quality=62,
+)
+
+_YELLOW = (0.08, 0.80, 0.98)
+_BLUE = (0.62, 0.30, 0.08)
+_BLACK = (0.06, 0.06, 0.07)
+_WHITE = (0.80, 0.82, 0.82)
+
+
+def _scenes() -> dict[str, SceneSpec]:
+    s: dict[str, SceneSpec] = {}
+    s["pool_across"] = SceneSpec(
+        name="pool_across",
+        description="Pool: a diver swims left to right at about 5.5 m, the camera turns late "
+        "to follow it.",
+        water=POOL,
+        camera=CameraPath(
+            start=CameraPose(0.0, 2.0, 0.0, yaw=-0.25, pitch=0.13),
+            shake=0.012,
+            shake_pos=0.03,
+            follow=1,
+            follow_gain=0.55,
+            follow_lag=1.5,
+        ),
+        divers=(
+            DiverSpec(
+                1, ((0.0, -4.4, 2.65, 4.7), (20.0, 4.4, 2.4, 5.6)), kick_hz=1.4, fins=_YELLOW
+            ),
+        ),
+        hard="lane markers and tile grout sweep through the view as the camera turns; "
+        "caustics flicker at about 0.5-1.5 Hz on the bottom; the diver enters from outside "
+        "the frame; shake.",
+    )
+    s["pool_away"] = SceneSpec(
+        name="pool_away",
+        description="Pool: a diver swims straight away from a slowly following camera "
+        "(3 m to 10 m), seen from behind and above.",
+        water=POOL,
+        camera=CameraPath(
+            start=CameraPose(0.0, 2.0, 0.0, yaw=0.0, pitch=0.2),
+            velocity=(0.0, 0.0, 0.2),
+            shake=0.014,
+            shake_pos=0.03,
+            bob_amp=0.004,
+            bob_hz=2.6,
+        ),
+        divers=(
+            DiverSpec(
+                1, ((0.0, 0.35, 2.55, 3.0), (20.0, 1.1, 2.85, 13.6)), kick_hz=1.1, fins=_BLACK
+            ),
+        ),
+        hard="the fins kick toward the camera (motion along the line of sight, shape "
+        "change rather than translation); the diver shrinks 4x; black fins; lane markers "
+        "stream past under forward motion; caustics.",
+    )
+    s["ocean_diagonal"] = SceneSpec(
+        name="ocean_diagonal",
+        description="Open ocean: a diver swims diagonally up-right and away (4.5 m to "
+        "11 m) over a sandy bottom.",
+        water=OCEAN,
+        camera=CameraPath(
+            start=CameraPose(0.0, 6.0, 0.0, yaw=0.05, pitch=0.08),
+            velocity=(0.03, 0.0, 0.05),
+            yaw_rate=0.008,
+            sway_amp=0.25,
+            sway_hz=0.06,
+            shake=0.016,
+            shake_pos=0.04,
+        ),
+        divers=(
+            DiverSpec(
+                1,
+                ((0.0, -2.2, 7.0, 4.0), (10.0, 0.6, 6.3, 7.2), (20.0, 3.4, 5.2, 10.2)),
+                kick_hz=1.3,
+                fins=_BLUE,
+                bcd=(0.10, 0.10, 0.10),
+            ),
+        ),
+        hard="haze takes 60-80% of the diver's contrast by the end; green cast; "
+        "drifting particles; god rays and lighting changes; sand ripples; exhaled bubbles.",
+    )
+    s["ocean_toward"] = SceneSpec(
+        name="ocean_toward",
+        description="Murky open water: a diver emerges from the haze at 12 m and swims "
+        "toward the camera to 2.5 m.",
+        water=MURKY,
+        camera=CameraPath(
+            start=CameraPose(0.0, 6.0, 0.0, yaw=0.0, pitch=0.02),
+            pan_amp=0.07,
+            pan_hz=0.05,
+            shake=0.016,
+            shake_pos=0.04,
+        ),
+        divers=(
+            DiverSpec(
+                1,
+                ((0.0, 0.9, 6.6, 12.5), (16.0, -0.2, 6.0, 3.6), (20.0, -0.35, 5.95, 2.5)),
+                kick_hz=1.6,
+                fins=_WHITE,
+            ),
+        ),
+        hard="the diver starts at ~10% contrast and its kick is mostly along the line of "
+        "sight; no bottom or landmarks; dense particles; strong lighting variation.",
+    )
+    s["two_divers"] = SceneSpec(
+        name="two_divers",
+        description="Pool: one diver swims away while a second crosses in front of her, "
+        "right to left (as in the paper's Table I).",
+        water=POOL,
+        camera=CameraPath(
+            start=CameraPose(0.0, 2.0, 0.0, yaw=0.0, pitch=0.14),
+            sway_amp=0.2,
+            sway_hz=0.07,
+            shake=0.012,
+            shake_pos=0.03,
+        ),
+        divers=(
+            DiverSpec(
+                1,
+                ((0.0, -0.5, 2.7, 3.4), (20.0, -1.2, 3.0, 11.4)),
+                kick_hz=1.2,
+                fins=_BLUE,
+                bcd=(0.10, 0.10, 0.10),
+            ),
+            DiverSpec(
+                2,
+                ((0.0, 4.8, 2.35, 4.3), (20.0, -4.6, 2.45, 4.0)),
+                kick_hz=1.75,
+                fins=_YELLOW,
+            ),
+        ),
+        hard="two kick frequencies at once; the crossing diver occludes the far one; "
+        "lane markers, caustics, shake.",
+    )
+    s["pool_pan_negative"] = SceneSpec(
+        name="pool_pan_negative",
+        description="Pool, no diver: the camera pans and sways over the lane markers "
+        "while the robot's gait bobs it.",
+        water=POOL,
+        camera=CameraPath(
+            start=CameraPose(0.0, 2.0, 0.0, yaw=0.0, pitch=0.3),
+            velocity=(0.0, 0.0, 0.12),
+            pan_amp=0.45,
+            pan_hz=0.07,
+            sway_amp=1.0,
+            sway_hz=0.05,
+            shake=0.018,
+            shake_pos=0.04,
+            bob_amp=0.006,
+            bob_hz=2.3,
+        ),
+        hard="periodic lane markers and tile grout scroll through every window; grout "
+        "at 0.25 m crossed at ~0.4 m/s gives 1-2 Hz; gait bob and broadband shake; "
+        "caustics.",
+        tags=("negative",),
+    )
+    s["rigid_object_negative"] = SceneSpec(
+        name="rigid_object_negative",
+        description="Pool, no diver: a dark box (a small ROV) crosses and rocks slowly; "
+        "a hull shadow glides over the bottom.",
+        water=POOL,
+        camera=CameraPath(
+            start=CameraPose(0.0, 2.0, 0.0, yaw=0.1, pitch=0.14),
+            yaw_rate=-0.01,
+            shake=0.014,
+            shake_pos=0.03,
+        ),
+        objects=(
+            BoxObject(((0.0, 4.5, 2.6, 5.2), (20.0, -5.5, 2.8, 4.6)), yaw=0.1, spin_rate=0.02),
+            HullShadow(((2.0, -9.0, 0.0, 8.0), (16.0, 9.0, 0.0, 3.0)), heading=0.3),
+        ),
+        hard="sharp-edged object crossing every window at diver speed (broadband "
+        "energy incl. 1-2 Hz); a large soft shadow; lane markers; shake.",
+        tags=("negative",),
+    )
+    s["vegetation_fish_negative"] = SceneSpec(
+        name="vegetation_fish_negative",
+        description="Open ocean, no diver: swaying kelp, a school of fish, bubble bursts "
+        "from divers out of view, particles.",
+        water=OCEAN,
+        camera=CameraPath(
+            start=CameraPose(0.0, 6.0, 0.0, yaw=0.0, pitch=0.22),
+            velocity=(0.05, 0.0, 0.08),
+            sway_amp=0.3,
+            sway_hz=0.08,
+            shake=0.016,
+            shake_pos=0.04,
+        ),
+        objects=(
+            Kelp(count=14),
+            FishSchool(((0.0, -5.0, 6.6, 5.5), (10.0, 0.5, 6.2, 6.5), (20.0, 5.5, 6.9, 5.0))),
+            FishSchool(
+                ((0.0, 4.0, 7.5, 8.0), (20.0, -3.0, 7.2, 9.0)),
+                count=18,
+                length=0.28,
+                tail_hz=(2.5, 4.5),
+                colour=(0.50, 0.52, 0.50),
+            ),
+            BubbleStream((1.5, 9.0, 6.0), period_s=3.7),
+            BubbleStream((-2.5, 9.5, 8.0), period_s=4.6),
+        ),
+        hard="kelp sways at 0.1-0.25 Hz with tip flutter near 1 Hz; fish tails at 2.5-7 "
+        "Hz alias at 10 fps into the 1-2 Hz band; bubbles wobble; haze, particles, light.",
+        tags=("negative",),
+    )
+    return s
+
+
+SCENES: dict[str, SceneSpec] = _scenes()
+
+
+def get_scene(name_or_spec: str | SceneSpec) -> SceneSpec:
+    if isinstance(name_or_spec, SceneSpec):
+        return name_or_spec
+    try:
+        return SCENES[name_or_spec]
+    except KeyError:
+        names = ", ".join(sorted(SCENES))
+        raise ValueError(f"unknown scene {name_or_spec!r}; known scenes: {names}") from None

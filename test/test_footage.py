@@ -1,0 +1,311 @@
+"""Tests of the synthetic footage generator: ground truth, determinism, kinematics."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from diver_follow.footage import (
+    CSV_HEADER,
+    DIRECTIONS,
+    SCENES,
+    CameraPath,
+    CameraPose,
+    DiverSpec,
+    SceneSpec,
+    World,
+    contact_sheet,
+    read_truth_csv,
+    render_scene,
+    write_truth_csv,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+REQUIRED = (
+    "pool_across",
+    "pool_away",
+    "ocean_diagonal",
+    "ocean_toward",
+    "two_divers",
+    "pool_pan_negative",
+    "rigid_object_negative",
+    "vegetation_fish_negative",
+)
+
+
+def _clean(spec: SceneSpec) -> SceneSpec:
+    """The same scene without the JPEG round trip and without exhaled bubbles."""
+    return dc.replace(
+        spec,
+        water=dc.replace(spec.water, jpeg_quality=None),
+        divers=tuple(dc.replace(d, bubbles=False) for d in spec.divers),
+    )
+
+
+def _hover(fins=(0.06, 0.06, 0.07), hz=1.4, facing=(0.0, 0.0, 1.0), duration=12.8):
+    """A diver kicking in place 5 m ahead of a still camera."""
+    return SceneSpec(
+        "hover",
+        "test",
+        SCENES["pool_across"].water,
+        CameraPath(start=CameraPose(0.0, 2.0, 0.0, 0.0, 0.12)),
+        divers=(
+            DiverSpec(1, ((0.0, 0.0, 2.6, 5.0),), kick_hz=hz, facing=facing, meander=0.0,
+                      bubbles=False, fins=fins),
+        ),
+        duration=duration,
+    )
+
+
+def test_required_scenes_exist_and_are_described():
+    for name in REQUIRED:
+        spec = SCENES[name]
+        assert spec.name == name
+        assert spec.description and spec.hard
+        assert spec.negative == name.endswith("_negative")
+    assert len(SCENES["two_divers"].divers) == 2
+    with pytest.raises(ValueError, match="known scenes"):
+        next(render_scene("no_such_scene"))
+
+
+@pytest.mark.parametrize("name", REQUIRED)
+def test_frames_have_the_documented_format(name):
+    frames = list(render_scene(name, seed=0, fps=10.0, duration=0.3))
+    assert [f.index for f in frames] == [0, 1, 2]
+    assert [f.stamp for f in frames] == pytest.approx([0.0, 0.1, 0.2])
+    for f in frames:
+        assert f.image.shape == (576, 768, 3) and f.image.dtype == np.uint8
+        assert f.scene == name and f.seed == 0
+        # a real picture: not flat, not saturated
+        assert 8.0 < float(f.image.std()) and 20 < float(f.image.mean()) < 235
+        for d in f.truth.divers:
+            assert d.direction in DIRECTIONS
+            assert 1.0 <= d.kick_hz <= 2.0
+            x, y, w, h = d.box
+            assert 0 <= x and 0 <= y and x + w <= 768 and y + h <= 576 and w > 0 and h > 0
+            assert d.centre == pytest.approx((x + w / 2, y + h / 2))
+
+
+@pytest.mark.parametrize("name", ["pool_across", "pool_away", "two_divers", "ocean_toward"])
+def test_pixels_that_change_with_the_diver_lie_in_its_box(name):
+    spec = _clean(SCENES[name])
+    with_d, without = World(spec, seed=4), World(spec, seed=4)
+    checked = 0
+    for t in (1.0, 6.3, 11.7, 17.2):
+        with_d.t = without.t = t
+        a, truth = with_d.render()
+        b, _ = without.render(draw_divers=False)
+        diff = np.abs(a.astype(np.int16) - b.astype(np.int16)).max(axis=2) > 0
+        if not truth.divers:
+            assert not diff.any()
+            continue
+        inside = np.zeros_like(diff)
+        for d in truth.divers:
+            x, y, w, h = d.box
+            inside[max(0, y - 2):y + h + 2, max(0, x - 2):x + w + 2] = True  # 2 px of blur
+        assert not (diff & ~inside).any(), f"t={t}: pixels changed outside the truth boxes"
+        ys, xs = np.nonzero(diff)
+        union = (min(d.box[0] for d in truth.divers), min(d.box[1] for d in truth.divers),
+                 max(d.box[0] + d.box[2] for d in truth.divers),
+                 max(d.box[1] + d.box[3] for d in truth.divers))
+        changed = (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+        assert max(abs(u - c) for u, c in zip(union, changed)) <= 3, "box not tight"
+        checked += 1
+    assert checked >= 2
+
+
+def test_with_compression_the_change_stays_near_the_box():
+    spec = SCENES["pool_across"]
+    spec = dc.replace(spec, divers=tuple(dc.replace(d, bubbles=False) for d in spec.divers))
+    w1, w2 = World(spec, seed=2), World(spec, seed=2)
+    w1.t = w2.t = 8.0
+    a, truth = w1.render()
+    b, _ = w2.render(draw_divers=False)
+    energy = np.abs(a.astype(np.float64) - b.astype(np.float64)).sum(axis=2)
+    x, y, w, h = truth.divers[0].box
+    m = 10  # JPEG blocks and ringing
+    near = energy[max(0, y - m):y + h + m, max(0, x - m):x + w + m].sum()
+    assert near / energy.sum() > 0.97
+
+
+@pytest.mark.parametrize("name", [n for n in REQUIRED if n.endswith("_negative")])
+def test_negatives_have_no_diver_in_the_truth(name):
+    for f in render_scene(name, seed=0, duration=2.0, fps=5.0):
+        assert f.truth.divers == []
+
+
+def test_rendering_is_deterministic_from_the_seed():
+    a = list(render_scene("two_divers", seed=7, duration=0.5))
+    b = list(render_scene("two_divers", seed=7, duration=0.5))
+    c = list(render_scene("two_divers", seed=8, duration=0.5))
+    for fa, fb, fc in zip(a, b, c):
+        assert np.array_equal(fa.image, fb.image)
+        assert fa.truth == fb.truth
+        assert not np.array_equal(fa.image, fc.image)
+
+
+_BLACK, _WHITE = (0.06, 0.06, 0.07), (0.8, 0.82, 0.82)
+
+
+@pytest.mark.parametrize("hz,fins", [(1.1, _BLACK), (1.6, _WHITE), (1.9, _BLACK)])
+def test_fins_flicker_at_the_kick_frequency(hz, fins):
+    """Luminance of a small window where each fin tip bottoms out peaks at kick_hz.
+
+    (Above 0.5 Hz: the pool light drifts slowly; the kick's harmonic at 2 f is weaker.)
+    """
+    # half size keeps the test fast; the fins and the water are the same
+    frames = list(render_scene(_hover(fins=fins, hz=hz), seed=0, size=(384, 288)))
+    n = len(frames)
+    freqs = np.fft.rfftfreq(n, 0.1)
+    bin_hz = freqs[1]
+    truth_hz = np.mean([f.truth.divers[0].kick_hz for f in frames])
+    grey = [cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY).astype(np.float64) for f in frames]
+    for leg in (0, 1):
+        tips = np.array([f.truth.divers[0].fin_tips[leg] for f in frames])
+        # the kinematics: the tip's height oscillates at kick_hz
+        ty = tips[:, 1] - tips[:, 1].mean()
+        spec_y = np.abs(np.fft.rfft(ty * np.hanning(n)))
+        assert abs(freqs[spec_y[1:].argmax() + 1] - truth_hz) <= bin_hz
+        # the image: a 6x6 window (12x12 at full size) at the tip's lowest point
+        cx, cy = tips[tips[:, 1].argmax()].astype(int)
+        sig = np.array([g[cy - 3:cy + 3, cx - 3:cx + 3].mean() for g in grey])
+        assert sig.std() > 3.0, "fin does not change the window's brightness"
+        spec = np.abs(np.fft.rfft((sig - sig.mean()) * np.hanning(n)))
+        band = freqs >= 0.5  # above the slow drift of the pool lighting
+        peak = freqs[band][spec[band].argmax()]
+        assert abs(peak - truth_hz) <= bin_hz, (fins, leg, peak, truth_hz)
+
+
+def test_legs_kick_in_antiphase():
+    frames = list(render_scene(_hover(hz=1.5, duration=4.0), seed=3))
+    left = np.array([f.truth.divers[0].fin_tips[0][1] for f in frames])
+    right = np.array([f.truth.divers[0].fin_tips[1][1] for f in frames])
+    r = np.corrcoef(left - left.mean(), right - right.mean())[0, 1]
+    assert r < -0.8
+    # and the fins sweep a good distance (visible shape change, tens of pixels)
+    assert np.ptp(left) > 30 and np.ptp(right) > 30
+
+
+def _series(name, step=1.0):
+    frames = [f for f in render_scene(name, seed=0, fps=1.0 / step)]
+    return frames
+
+
+def test_directions_and_apparent_size_follow_the_motion():
+    away = [f for f in _series("pool_away") if f.truth.divers]
+    area = [f.truth.divers[0].box[2] * f.truth.divers[0].box[3] for f in away]
+    assert area[-1] < 0.3 * area[0]
+    assert sum(f.truth.divers[0].direction == "away" for f in away) >= 0.8 * len(away)
+    toward = [f for f in _series("ocean_toward") if f.truth.divers]
+    area = [f.truth.divers[0].box[2] * f.truth.divers[0].box[3] for f in toward]
+    assert area[-1] > 5 * area[0]
+    assert sum(f.truth.divers[0].direction == "toward" for f in toward) >= 0.8 * len(toward)
+    ranges = [f.truth.divers[0].range_m for f in toward]
+    assert ranges[0] > 10.0 and ranges[-1] < 4.0
+    across = [f for f in _series("pool_across") if f.truth.divers]
+    assert sum(f.truth.divers[0].direction == "right" for f in across) >= 0.8 * len(across)
+    two = _series("two_divers")
+    crossing = [d for f in two for d in f.truth.divers if d.id == 2]
+    assert sum(d.direction == "left" for d in crossing) >= 0.8 * len(crossing)
+    assert max(len(f.truth.divers) for f in two) == 2
+    # the crossing diver passes in front of the far one and hides part of it
+    assert min(d.visible for f in two for d in f.truth.divers if d.id == 1) < 0.8
+
+
+def test_ocean_haze_takes_the_contrast_of_distant_divers():
+    frames = [f for f in _series("ocean_diagonal") if f.truth.divers]
+    tr = [f.truth.divers[0].transmission for f in frames]
+    assert tr[0] > 0.5 and tr[-1] < 0.35
+    # the water itself is murkier than the pool: less contrast in the picture
+    ocean = next(render_scene("ocean_diagonal", seed=0, duration=0.1)).image
+    pool = next(render_scene("pool_across", seed=0, duration=0.1)).image
+    assert ocean.std() < pool.std()
+
+
+def test_truth_velocity_matches_the_box_motion():
+    frames = [f for f in render_scene("pool_across", seed=0, fps=2.5) if f.truth.divers]
+    frames = [f for f in frames if f.truth.divers[0].visible > 0.99]
+    c = np.array([f.truth.divers[0].centre for f in frames])
+    t = np.array([f.stamp for f in frames])
+    v = np.array([f.truth.divers[0].velocity for f in frames])
+    est = (c[-1] - c[0]) / (t[-1] - t[0])
+    mean_v = v.mean(axis=0)
+    assert abs(mean_v[0] - est[0]) < 0.25 * abs(est[0]) + 3.0
+
+
+def test_world_renders_from_a_virtual_camera():
+    w = World("pool_away", seed=0)
+    w.step(2.0)
+    assert w.t == pytest.approx(2.0)
+    with pytest.raises(ValueError):
+        w.step(-0.1)
+    p = w.diver_position(1)
+    base = CameraPose(0.0, 2.0, 0.0)
+    # yaw toward the diver: it comes to the middle of the image
+    yaw = math.atan2(p[0] - base.x, p[2] - base.z)
+    _, truth = w.render(CameraPose(0.0, 2.0, 0.0, yaw=yaw + 0.3, pitch=0.2))
+    off = truth.divers[0].centre[0] - 384
+    _, truth2 = w.render(CameraPose(0.0, 2.0, 0.0, yaw=yaw, pitch=0.2))
+    assert abs(truth2.divers[0].centre[0] - 384) < abs(off)
+    # move the camera forward toward the diver: it looks bigger
+    near = CameraPose(0.0, 2.0, 0.0, yaw=yaw, pitch=0.2).moved(forward=1.5)
+    _, truth3 = w.render(near)
+    area = lambda d: d.box[2] * d.box[3]  # noqa: E731
+    assert area(truth3.divers[0]) > 1.3 * area(truth2.divers[0])
+    assert truth3.divers[0].range_m < truth2.divers[0].range_m - 1.0
+    # look away: no diver in the truth, still a valid image
+    img, truth4 = w.render(CameraPose(0.0, 2.0, 0.0, yaw=yaw + math.pi))
+    assert truth4.divers == [] and img.shape == (576, 768, 3)
+    # zoom narrows the view: the diver gets bigger
+    _, truth5 = w.render(dc.replace(CameraPose(0.0, 2.0, 0.0, yaw=yaw, pitch=0.2), zoom=1.6))
+    assert area(truth5.divers[0]) > 2.0 * area(truth2.divers[0])
+
+
+def test_other_image_sizes_work():
+    f = next(render_scene("ocean_diagonal", seed=0, duration=0.1, size=(384, 288)))
+    assert f.image.shape == (288, 384, 3)
+
+
+def test_truth_csv_round_trip(tmp_path):
+    frames = list(render_scene("two_divers", seed=1, fps=2.0, duration=10.0))
+    frames += [dc.replace(f, index=f.index + 100, stamp=f.stamp + 50.0)
+               for f in render_scene("pool_pan_negative", seed=1, fps=2.0, duration=1.0)]
+    path = tmp_path / "truth.csv"
+    assert write_truth_csv(path, iter(frames)) == len(frames)
+    lines = path.read_text().splitlines()
+    assert lines[0] == ",".join(CSV_HEADER)
+    empty = [ln for ln in lines[1:] if ln.split(",")[2] == ""]
+    assert len(empty) >= 2  # the negative frames are explicit rows
+    back = read_truth_csv(path)
+    assert [f.index for f in back] == [f.index for f in frames]
+    for a, b in zip(frames, back):
+        assert b.stamp == pytest.approx(a.stamp, abs=1e-6)
+        assert len(a.truth.divers) == len(b.truth.divers)
+        for da, db in zip(a.truth.divers, b.truth.divers):
+            assert (da.id, da.box, da.direction) == (db.id, db.box, db.direction)
+            assert db.centre == pytest.approx(da.centre, abs=0.01)
+            assert db.kick_hz == pytest.approx(da.kick_hz, abs=1e-4)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="not a ground-truth CSV"):
+        read_truth_csv(bad)
+
+
+def test_contact_sheet_is_small(tmp_path):
+    p = contact_sheet("pool_across", tmp_path / "s.png")
+    img = cv2.imread(str(p))
+    assert img.shape == (144, 4 * 192, 3)
+    assert p.stat().st_size < 60_000
+
+
+def test_committed_contact_sheets():
+    for name in REQUIRED:
+        p = ROOT / "docs" / "scenes" / f"{name}.png"
+        assert p.exists(), f"missing {p}"
+        assert p.stat().st_size < 60_000
+        assert cv2.imread(str(p)) is not None
