@@ -3,6 +3,8 @@
 Feeds synthetic 768x576 frames (mono8, and bgr8 converted with cv2.cvtColor) at 10 and
 30 fps stamps through ``DirectionalDetector.process`` on one thread and prints frames/s
 and the per-stage split (conversion, reduction/blur/ego, signal gather, DFT, scoring).
+The full benchmark (sizes, floor, scaling, peers, DDS latency) is ``diver-follow bench``
+(``diver_follow/bench.py``).
 """
 
 from __future__ import annotations

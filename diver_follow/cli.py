@@ -271,9 +271,13 @@ def cmd_demo(a):
 
 
 def cmd_bench(a):
+    import contextlib
+
     from diver_follow.bench import run_bench
 
-    res = run_bench(quick=a.quick, peers=not a.no_peers, latency=not a.no_latency)
+    # with --json the tables go to stderr, so stdout is the JSON alone
+    with contextlib.redirect_stdout(sys.stderr) if a.json else contextlib.nullcontext():
+        res = run_bench(quick=a.quick, peers=not a.no_peers, latency=not a.no_latency)
     if a.json:
         print(json.dumps(res, indent=2))
     return 0

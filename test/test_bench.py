@@ -1,0 +1,63 @@
+"""``diver_follow.bench`` on tiny settings: structure, positive finite numbers (no timing
+thresholds: the machine running the tests may be slow or busy)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from diver_follow import bench
+
+
+def _positive(v) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v) and v > 0
+
+
+@pytest.fixture(scope="module")
+def quick():
+    return bench.run_bench(quick=True, peers=False, latency=False)
+
+
+def test_structure(quick):
+    assert set(quick) >= {"machine", "core", "targets", "wall_s"}
+    assert "peers" not in quick and "latency" not in quick
+    m = quick["machine"]
+    assert m["cores"] >= 1 and m["cpu"] and m["platform"]
+    core = quick["core"]
+    got = {(p["size"], p["encoding"]) for p in core["per_size"]}
+    assert got == {(f"{w}x{h}", e) for w, h in bench.QUICK_SIZES for e in bench.ENCODINGS}
+    assert core["threads"]["OPENBLAS_NUM_THREADS"] == "1"
+
+
+def test_numbers_positive_and_finite(quick):
+    for p in quick["core"]["per_size"] + quick["core"]["scaling"]:
+        for k in ("core_ms", "core_fps", "total_ms", "total_fps", "peak_rss_mb"):
+            assert _positive(p[k]), (k, p[k])
+        for k, v in p["stages_ms"].items():
+            assert math.isfinite(v) and v >= 0, (k, v)
+        assert p["operators"] > 0 and p["frames"] > 0
+    for p in quick["core"]["per_size"]:
+        assert _positive(p["floor"]["floor_ms"]) and _positive(p["floor_ratio"])
+    ts = quick["core"]["tracker_servo"]
+    assert _positive(ts["tracker"]["mean_ms"]) and _positive(ts["servo"]["mean_ms"])
+    prof = quick["core"]["profile"]
+    assert prof["own"] and prof["cum"] and all(r["own_ms"] >= 0 for r in prof["own"])
+    assert {t["target"] for t in quick["targets"]} >= {
+        "detector core 768x576 bgr8, frames/s (one core)", "detector / floor (768x576 bgr8)"}
+
+
+def test_scaling_grows_with_operators(quick):
+    rows = {p["value"]: p for p in quick["core"]["scaling"]}
+    assert rows["num_angles=4"]["operators"] < rows["defaults"]["operators"]
+
+
+def test_pieces_in_process():
+    import numpy as np
+
+    frames = bench._frames((160, 120), 4)
+    msgs = bench._messages(frames, "bgr8")
+    f = bench.measure_floor(msgs, 64, frames=3)
+    assert f["work_size"] == [64, 48] and _positive(f["floor_ms"])
+    assert bench._stamp_of_cdr(b"\x00\x01\x00\x00" + np.array([3, 5], "<i4").tobytes()) \
+        == 3 * 10**9 + 5
