@@ -75,9 +75,13 @@ def run_node(factory: Callable, args=None) -> int:
     A parameter error at start-up (e.g. a wrong-typed YAML value) is printed as one clear
     line naming the key, and the process exits with status 2 instead of a traceback.
     """
+    import os
+
+    import cv2
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    cv2.setNumThreads(int(os.environ.get("OPENCV_NUM_THREADS", "1")))
     rclpy.init(args=args)
     node = None
     code = 0
