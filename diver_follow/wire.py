@@ -50,6 +50,15 @@ SCALAR_FIELDS = [
 ]
 
 
+MAX_BINS = 65536            # amplitude bins per point; more is a corrupt field table
+MAX_IMAGE_SIDE = 1 << 20    # pixels; image_w/image_h beyond this are corrupt
+# Geometry, score, spectra and frequency axis: the detector always writes them finite, so a
+# message with NaN/inf in one is corrupt and refused whole. The per-point measures
+# (band_energy, ratio, similarity, kick_hz) may be undefined; consumers check them.
+_MUST_BE_FINITE = ("x", "y", "z", "start_x", "start_y", "end_x", "end_y", "vx", "vy",
+                   "freq0", "freq_step", "frame_rate", "image_w", "image_h", "amplitude")
+
+
 class WireError(ValueError):
     """A message does not have the layout this module writes."""
 
@@ -153,7 +162,18 @@ def decode_spectra(msg) -> DecodedSpectra:
         [] if "amplitude" in names else ["amplitude"])
     if missing:
         raise WireError(f"fields: not a diver/spectra cloud, missing {', '.join(missing)}")
+    kinds = dict(SCALAR_FIELDS)
+    for name, f in names.items():
+        want = _F32 if name == "amplitude" else kinds.get(name)
+        if want is not None and (int(f.datatype) != want
+                                 or (name != "amplitude" and int(f.count) != 1)):
+            raise WireError(f"fields: {name} has datatype {f.datatype} x {f.count}, expected "
+                            f"{want} x {'F' if name == 'amplitude' else 1}")
+    if msg.is_bigendian:
+        raise WireError("is_bigendian: the layout is little-endian")
     n_bins = int(names["amplitude"].count)
+    if n_bins > MAX_BINS:
+        raise WireError(f"fields: amplitude has {n_bins} bins, more than {MAX_BINS}")
     k = int(msg.width) * int(msg.height)
     dt = _dtype(max(n_bins, 1))
     if int(msg.point_step) != dt.itemsize:
@@ -166,7 +186,13 @@ def decode_spectra(msg) -> DecodedSpectra:
     if buf.size != k * dt.itemsize:
         raise WireError(f"data: {buf.size} bytes, expected {k} points x {dt.itemsize}")
     rec = buf.view(dt)
+    for name in _MUST_BE_FINITE:
+        if not np.all(np.isfinite(rec[name])):
+            raise WireError(f"values: non-finite {name} (the detector never writes one)")
     if k:
+        w, h = float(rec["image_w"][0]), float(rec["image_h"][0])
+        if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
+            raise WireError(f"values: image size {w:g}x{h:g} is not a plausible image")
         f0, step = float(rec["freq0"][0]), float(rec["freq_step"][0])
         rate = float(rec["frame_rate"][0])
         size = (int(rec["image_w"][0]), int(rec["image_h"][0]))

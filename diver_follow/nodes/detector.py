@@ -6,6 +6,11 @@ Subscribes ``image`` (sensor_msgs/Image, sensor-data QoS) or, with ``input: comp
 thread runs the pure detector core and publishes ``diver/spectra`` (PointCloud2, layout in
 ``diver_follow.wire``) with the source frame's header, optionally ``diver/debug_image``,
 and ``/diagnostics`` once a second.
+
+A malformed frame (any field that does not add up, an impossible ``nanosec``, or a stamp
+up to ``OUT_OF_ORDER_S`` older than the previous frame's) is skipped and counted in
+``frames_rejected_malformed`` without touching the detector's window; a bigger jump back
+(a bag loop) restarts the window. Warnings about skipped frames are throttled.
 """
 
 from __future__ import annotations
@@ -27,6 +32,11 @@ from diver_follow.params import ParamBinding
 from diver_follow.pipeline import default_reference_file
 from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
                                   load_reference)
+
+
+# A frame at most this much older than the previous one is late (dropped and counted as
+# rejected); a bigger jump back is a new timeline (a bag loop) and restarts the window.
+OUT_OF_ORDER_S = 1.0
 
 
 class DetectorNode(Node):
@@ -51,6 +61,7 @@ class DetectorNode(Node):
         self.last_status = "waiting for frames"
         self._said_status = None
         self._source = None  # (encoding, width, height) of the current stream
+        self._last_stamp = None  # stamp of the last frame given to the core
         if ncfg.input == "compressed":
             self.sub = self.create_subscription(CompressedImage, "image/compressed",
                                                 self._on_frame, CAMERA_QOS)
@@ -121,18 +132,25 @@ class DetectorNode(Node):
         try:
             lum = im.luminance_of(msg)
         except im.ImageFormatError as exc:
-            self.rejected += 1
-            self.get_logger().warning(f"bad frame skipped ({self.rejected} so far): {exc}",
-                                      throttle_duration_sec=2.0)
-            return None
+            return self._reject(str(exc))
         source = (getattr(msg, "encoding", getattr(msg, "format", "")),
                   lum.shape[1], lum.shape[0])
+        if not 0 <= int(msg.header.stamp.nanosec) < 1_000_000_000:
+            return self._reject(f"header.stamp.nanosec: {msg.header.stamp.nanosec} is not "
+                                "below 1e9")
         stamp = wire.stamp_to_sec(msg.header.stamp)
+        last = self._last_stamp
+        if last is not None and last - OUT_OF_ORDER_S <= stamp < last:
+            # A late frame (a bigger jump back is a bag loop: the core restarts on it).
+            return self._reject(f"header.stamp: {stamp:.3f} s is {last - stamp:.3f} s older "
+                                "than the last frame (out of order)")
         with self._lock:
             if self._source is not None and source != self._source:
-                self.get_logger().info(f"stream changed {self._source} -> {source}: reset")
+                self.get_logger().info(f"stream changed {self._source} -> {source}: reset",
+                                       throttle_duration_sec=2.0)
                 self.detector.reset()
             self._source = source
+            self._last_stamp = stamp
             result = self.detector.process(lum, stamp)
         if result is None:
             self._say_status("bootstrapping: filling the first window")
@@ -145,6 +163,12 @@ class DetectorNode(Node):
         if self.node_params.config.publish_debug_image:
             self._publish_debug(msg, result)
         return result
+
+    def _reject(self, reason: str):
+        self.rejected += 1
+        self.get_logger().warning(f"bad frame skipped ({self.rejected} so far): {reason}",
+                                  throttle_duration_sec=2.0)
+        return None
 
     def _say_status(self, status: str):
         self.last_status = status
