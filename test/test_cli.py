@@ -175,3 +175,19 @@ def test_nodes_on_a_bag_give_the_same_track_as_track(tmp_path, ros_context, exec
             assert t.y == pytest.approx(float(row["y"]), abs=0.01)
         compared += 1
     assert compared > 10 and any(r["state"] == "tracking" for r in offline)
+
+
+def test_reference_from_footage_loads_into_the_detector(footage, tmp_path):
+    from diver_follow.spectra import DirectionalDetector, load_reference
+
+    g = next(r for r in csv.DictReader(open(footage / "clip.gt.csv")) if r["id"])
+    roi = ",".join(str(int(float(g[k]))) for k in ("x", "y", "w", "h"))
+    out = tmp_path / "ref.yaml"
+    r = cli("reference", footage / "clip.mp4", "--roi", roi, "--out", out)
+    assert "reference spectrum" in r.stdout
+    ref = load_reference(out)
+    assert len(ref.freqs) == len(ref.amplitude) > 2
+    assert all(f > 0 for f in ref.freqs) and max(ref.amplitude) > 0
+    DirectionalDetector(reference=ref)  # accepted by the detector
+    r = cli("reference", footage / "clip.mp4", "--roi", "1,2,3", check=False)
+    assert r.returncode == 2 and "x,y,w,h" in r.stderr
