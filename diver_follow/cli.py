@@ -183,7 +183,7 @@ def cmd_evaluate(a):
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         size = a.image_size
-        window = 1.5
+        window = _detector_window(a.params)
         if a.source.endswith(".csv"):
             rows = read_track_csv(a.source)
             if a.gt is None:
@@ -203,6 +203,16 @@ def cmd_evaluate(a):
         plot_error(res, a.plot)
     print(write_json(res) if a.json else format_report(res))
     return 0
+
+
+def _detector_window(params) -> float:
+    """The detector's window (s) under ``params``: its first output comes after it."""
+    from diver_follow.params import build_config
+    from diver_follow.pipeline import core_values, load_node_params
+    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+
+    vals = core_values(load_node_params(params, "detector"), DETECTOR_PARAMS)
+    return build_config(DetectorConfig, DETECTOR_PARAMS, vals).window_s
 
 
 def cmd_results(a):

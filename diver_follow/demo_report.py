@@ -90,7 +90,9 @@ def analyse(bag, rec_path, out_dir) -> dict:
     tracks = recorded_tracks(rec_path)
     rows = rows_from_tracks(frame_stamps, tracks)
     gt = {i: _gt_frame(f.truth) for i, f in enumerate(truth)}
-    res = evaluate(rows, gt)
+    from diver_follow.cli import _detector_window
+
+    res = evaluate(rows, gt, window_s=_detector_window(None))
     t0 = frame_stamps[0] if frame_stamps else 0.0
     acq = next((float(r["stamp"]) - t0 for r in rows if r["state"] == "tracking"), None)
     lines = ["acquired at " + (f"t = {acq:.2f} s (bag time from the first frame)"

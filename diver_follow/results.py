@@ -25,7 +25,13 @@ def score_bag(bag: Path, params=None) -> dict:
     truth = [f.truth for f in read_truth(bag)]
     frames = ((i, s, img) for i, (s, img, _) in enumerate(iter_images(bag)))
     run = run_frames(frames, params=params)
-    return evaluate(run.rows, _gt(truth))
+    return evaluate(run.rows, _gt(truth), window_s=_window(params))
+
+
+def _window(params) -> float:
+    from diver_follow.cli import _detector_window
+
+    return _detector_window(params)
 
 
 def score_scene(name: str, seconds: float, seed: int = 1, fps: float = 10.0,
@@ -40,7 +46,7 @@ def score_scene(name: str, seconds: float, seed: int = 1, fps: float = 10.0,
             yield f.index, f.stamp, f.image
 
     run = run_frames(frames(), params=params)
-    return evaluate(run.rows, _gt(truth))
+    return evaluate(run.rows, _gt(truth), window_s=_window(params))
 
 
 def _cell(v, pct=False, unit=""):
