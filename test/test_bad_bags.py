@@ -160,6 +160,11 @@ def test_record_stops_cleanly_on_ctrl_c(tmp_path):
             if not first and p.poll() is not None:
                 break
         assert "recording" in first, (first, p.poll(), p.stderr.read() if p.poll() else "")
+        # discovery on a loaded machine can take a while: wait until the recorder is matched
+        deadline = time.monotonic() + 30
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub.get_subscription_count() >= 1, "the recorder never subscribed"
         time.sleep(2.0)
         p.send_signal(signal.SIGINT)
         rest, err = p.communicate(timeout=30)
