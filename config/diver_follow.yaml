@@ -64,9 +64,11 @@ detector:
     min_band_bins: 2
     # candidate selection: ratio = paper mode (a), kick-band vs higher-band energy;
     #   bhattacharyya = paper mode (b), similarity to the reference spectrum; combined = peak
-    #   prominence, frame contrast, reference match, ego-motion and novelty gates (ours); one
-    #   of: combined, ratio, bhattacharyya; default: "combined"
-    scoring: "combined"
+    #   prominence, frame contrast, reference match, ego-motion and novelty gates on the
+    #   operators; map = peaks of the smoothed dense kick map, reported through the nearest
+    #   anchor's operators (ours, the default); one of: map, combined, ratio, bhattacharyya;
+    #   default: "map"
+    scoring: "map"
     # kick-band energy / higher-band energy needed (the score of ratio mode; a gate in combined
     #   mode); range: [0, 1e+06]; default: 2.0
     ratio_threshold: 2.0
@@ -101,6 +103,26 @@ detector:
     nms_radius: 1
     # most candidates reported per frame; range: [1, 10000]; default: 8
     max_candidates: 8
+    # map: the dense kick map runs on the working image reduced by this factor (pyrDown steps:
+    #   1 = working resolution, 2 = half); range: [1, 4]; default: 2
+    map_scale: 2
+    # map: sigma of the spatial pooling of the per-pixel band energies, in map pixels; unit:
+    #   px; range: [0.3, 10]; default: 1.5
+    map_pool: 1.5
+    # map: time constant of the exponential smoothing of the score map (in scene-fixed
+    #   coordinates: a kick lasts, a transient does not); unit: s; range: [0, 10]; default: 0.3
+    map_tau_s: 0.3
+    # map: the detection threshold on the smoothed score; range: [0, 1e+06]; default: 7.0
+    map_threshold: 7.0
+    # map: largest share of the pooled energy below the kick band; the score fades out from
+    #   half this share to all of it (a rigid object passing or rocking, and parallax of near
+    #   edges under shake, have a falling 1/f-like spectrum; a kick does not); range: [0, 1];
+    #   default: 0.45
+    map_max_low: 0.45
+    # map: hysteresis; a peak within one anchor spacing of a previous frame's detection needs
+    #   only this fraction of map_threshold (a diver once found is held through weaker kicks);
+    #   range: [0, 1]; default: 0.15
+    map_hold: 0.15
     # compensate the camera's own motion (global image shift by phase correlation on the
     #   reduced image); default: true
     ego_motion: true

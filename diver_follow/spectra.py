@@ -43,6 +43,28 @@ flicker or lane markers under a moving camera (DESIGN.md, "Known hard parts"), s
   maxima over neighbouring anchors (non-max suppression), best first, so two divers give
   two candidates.
 
+The dense kick map (``scoring="map"``, the default)
+---------------------------------------------------
+On the generated dive footage the operators' gates almost never passed on the diver: the
+legs and fins are 3-4 working px wide, the Gaussian subwindow (sigma ~4 px) and the anchor
+spacing (16 px) wash them out, and partial-window prominence fails next to the camera's
+low-frequency sway. The map mode therefore treats every pixel of the working image halved
+(``map_scale``; 96x72 for 768x576) as a stationary operator on the ego-aligned frames
+(same weighting, resampling and DFT matrix as the operators) and keeps per pixel the
+energy in the kick bins (band + second harmonic), below the band, and in total. Pooled
+over ``map_pool``, the score is
+
+    frac * sqrt(contrast) * fade,   frac = E_kick / E_all,
+    contrast = E_kick / median_frame(E_kick),   fade = clip(2 (L - E_low/E_all) / L, 0, 1)
+
+with L = ``map_max_low`` (a rigid object rocking or passing, or parallax of near edges
+under shake, has a falling 1/f-like spectrum: most energy in the lowest bins). The map is
+smoothed over ``map_tau_s`` in scene-fixed coordinates; local maxima above
+``map_threshold`` (or ``map_hold`` x it next to a previous detection: hysteresis) are the
+candidates, each reported as the best operator (in-band peak x prominence) of the nearest
+anchor with ``centre`` = the map peak and ``score`` = the map value. Directions still come
+from the operators; the map only decides where.
+
 Speed: each frame is reduced, blurred, gain-normalised and written once into a padded ring
 buffer; all K x N samples of the window are one ``np.take`` with indices built from small
 per-direction and per-frame tables, and resampling + weighting + demeaning + DFT are one
@@ -66,7 +88,7 @@ from diver_follow.params import ParamSpec
 STATUS_OK = "ok"
 STATUS_NO_CANDIDATE = "no operator passed the detection threshold"
 
-SCORINGS = ("combined", "ratio", "bhattacharyya")
+SCORINGS = ("map", "combined", "ratio", "bhattacharyya")
 LAYOUTS = ("grid", "paper")
 
 DETECTOR_PARAMS = [
@@ -104,10 +126,12 @@ DETECTOR_PARAMS = [
               "kick_hz is then half the peak's frequency"),
     ParamSpec("min_band_bins", 2, "fewest FFT bins the kick band must hold to be resolved",
               "bins", 1, 50),
-    ParamSpec("scoring", "combined", "candidate selection: ratio = paper mode (a), kick-band "
+    ParamSpec("scoring", "map", "candidate selection: ratio = paper mode (a), kick-band "
               "vs higher-band energy; bhattacharyya = paper mode (b), similarity to the "
               "reference spectrum; combined = peak prominence, frame contrast, reference "
-              "match, ego-motion and novelty gates (ours)", choices=SCORINGS),
+              "match, ego-motion and novelty gates on the operators; map = peaks of the "
+              "smoothed dense kick map, reported through the nearest anchor's operators "
+              "(ours, the default)", choices=SCORINGS),
     ParamSpec("ratio_threshold", 2.0, "kick-band energy / higher-band energy needed (the "
               "score of ratio mode; a gate in combined mode)", "", 0.0, 1e6),
     ParamSpec("similarity_threshold", 0.8, "Bhattacharyya coefficient to the reference "
@@ -133,6 +157,22 @@ DETECTOR_PARAMS = [
     ParamSpec("nms_radius", 1, "non-max suppression radius over neighbouring anchors",
               "anchors", 0, 32),
     ParamSpec("max_candidates", 8, "most candidates reported per frame", "", 1, 10000),
+    ParamSpec("map_scale", 2, "map: the dense kick map runs on the working image reduced "
+              "by this factor (pyrDown steps: 1 = working resolution, 2 = half)", "", 1, 4),
+    ParamSpec("map_pool", 1.5, "map: sigma of the spatial pooling of the per-pixel band "
+              "energies, in map pixels", "px", 0.3, 10.0),
+    ParamSpec("map_tau_s", 0.3, "map: time constant of the exponential smoothing of the "
+              "score map (in scene-fixed coordinates: a kick lasts, a transient does not)",
+              "s", 0.0, 10.0),
+    ParamSpec("map_threshold", 7.0, "map: the detection threshold on the smoothed score",
+              "", 0.0, 1e6),
+    ParamSpec("map_max_low", 0.45, "map: largest share of the pooled energy below the kick "
+              "band; the score fades out from half this share to all of it (a rigid object "
+              "passing or rocking, and parallax of near edges under shake, have a falling "
+              "1/f-like spectrum; a kick does not)", "", 0.0, 1.0),
+    ParamSpec("map_hold", 0.15, "map: hysteresis; a peak within one anchor spacing of a "
+              "previous frame's detection needs only this fraction of map_threshold (a "
+              "diver once found is held through weaker kicks)", "", 0.0, 1.0),
     ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift by "
               "phase correlation on the reduced image)"),
     ParamSpec("ego_min_response", 0.05, "phase-correlation peak response below which a "
@@ -142,9 +182,9 @@ DETECTOR_PARAMS = [
 ]
 
 # Fields whose change alters geometry, buffers or the meaning of buffered frames: reset.
-_RESET_FIELDS = ("analysis_rate_hz", "work_width", "subwindow", "layout", "anchors_x",
-                 "anchors_y", "num_angles", "trajectory_lengths", "window_s", "ego_motion",
-                 "ego_max_shift")
+_RESET_FIELDS = ("scoring", "map_scale", "analysis_rate_hz", "work_width", "subwindow",
+                 "layout", "anchors_x", "anchors_y", "num_angles", "trajectory_lengths",
+                 "window_s", "ego_motion", "ego_max_shift")
 
 
 @dataclass(frozen=True)
@@ -165,7 +205,7 @@ class DetectorConfig:
     band_hi_hz: float = 2.0
     harmonic: bool = True
     min_band_bins: int = 2
-    scoring: str = "combined"
+    scoring: str = "map"
     ratio_threshold: float = 2.0
     similarity_threshold: float = 0.8
     similarity_max_hz: float = 5.0
@@ -177,6 +217,12 @@ class DetectorConfig:
     min_persistence_s: float = 1.0
     nms_radius: int = 1
     max_candidates: int = 8
+    map_scale: int = 2
+    map_pool: float = 1.5
+    map_tau_s: float = 0.3
+    map_threshold: float = 7.0
+    map_max_low: float = 0.45
+    map_hold: float = 0.15
     ego_motion: bool = True
     ego_min_response: float = 0.05
     ego_max_shift: float = 1.0
@@ -227,7 +273,8 @@ class SpectraResult:
     freqs: np.ndarray       # (F,) float32 Hz, bin frequencies, DC removed, up to Nyquist
     start: np.ndarray       # (K,2) float32 source px: oldest sample position in the window
     end: np.ndarray         # (K,2) float32 newest sample position
-    centre: np.ndarray      # (K,2) float32 newest subwindow centre
+    centre: np.ndarray      # (K,2) float32 newest subwindow centre (map-mode candidates:
+    #                         the kick-map peak they stand for)
     direction: np.ndarray   # (K,) int32 index of the direction (0..D-1)
     velocity: np.ndarray    # (K,2) float32 unit image-motion vector ((0,0) toward/away)
     amplitude: np.ndarray   # (K,F) float32 amplitude spectra (% of mean luminance)
@@ -273,6 +320,7 @@ _ANGLE_NAMES8 = ("right", "down-right", "down", "down-left", "left", "up-left", 
 _PAPER_CROSS8 = ("left-to-right", "top-left-to-bottom-right", "top-to-bottom",
                  "top-right-to-bottom-left", "right-to-left", "bottom-right-to-top-left",
                  "bottom-to-top", "bottom-left-to-top-right")
+_MAP_BORDER = 2  # kick-map pixels at each image border that never detect
 _S_MAX = 1.25  # trajectories are followed back to 1.25 windows (bracketing frames)
 
 
@@ -493,6 +541,9 @@ class DirectionalDetector:
         self._m = None
         self._q = 1
         self._persist = None
+        self._map_centres = {}
+        self._map_metrics = {}
+        self._map_prev = []
         self._recent = collections.deque(maxlen=8)
         self.last_status = "bootstrapping"
         self.last_metrics: dict[str, np.ndarray] = {}
@@ -562,15 +613,27 @@ class DirectionalDetector:
         self._flat = self._buf.reshape(-1)
         self._stamps = np.zeros(cap)
         self._egoi = np.zeros((cap, 2), np.int64)
+        mw, mh = ww, wh
+        for _ in range(self.cfg.map_scale - 1):
+            mw, mh = (mw + 1) // 2, (mh + 1) // 2
+        self._msize = (mw, mh)
+        self._mbuf = np.zeros((cap, mh, mw), np.float32)
+        self._megoi = np.zeros((cap, 2), np.int64)
+        self._map_ema = None
+        self._map_egoi = None
         self._count = 0
         self._head = -1
 
     def _grow(self) -> None:
         order = self._order()
         buf, stamps, egoi = self._buf[order], self._stamps[order], self._egoi[order]
+        mbuf, megoi = self._mbuf[order], self._megoi[order]
+        ema, ema_egoi = self._map_ema, self._map_egoi
         n = len(order)
         self._alloc(self._cap * 2)
         self._buf[:n], self._stamps[:n], self._egoi[:n] = buf, stamps, egoi
+        self._mbuf[:n], self._megoi[:n] = mbuf, megoi
+        self._map_ema, self._map_egoi = ema, ema_egoi
         self._count, self._head = n, n - 1
 
     def _order(self) -> np.ndarray:
@@ -650,6 +713,18 @@ class DirectionalDetector:
         cv2.warpAffine(blur, mat, (self._wp, self._hp), dst=self._buf[slot],
                        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                        borderMode=cv2.BORDER_REPLICATE)
+        if cfg.scoring == "map":
+            small = red
+            for _ in range(cfg.map_scale - 1):
+                small = cv2.pyrDown(small)
+            em = self._ego / float(2 ** (cfg.map_scale - 1))
+            flm = np.floor(em)
+            fmx, fmy = em - flm
+            mmat = np.array([[1.0, 0.0, fmx], [0.0, 1.0, fmy]])
+            cv2.warpAffine(small, mmat, self._msize, dst=self._mbuf[slot],
+                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                           borderMode=cv2.BORDER_REPLICATE)
+            self._megoi[slot] = flm.astype(np.int64)
         self._head = slot
         self._count = min(self._count + 1, self._cap)
         self._stamps[slot] = stamp
@@ -736,6 +811,7 @@ class DirectionalDetector:
             max_gap = max(3.0 * dt / q, 0.35 * cfg.window_s)
             if gap > max_gap:
                 status = f"frame gap of {gap:.2f} s in the window (limit {max_gap:.2f} s)"
+        self._map_in = (sl, lmat) if cfg.scoring == "map" else None
         sc = self._score(amp, x, freqs, dt, m, status == STATUS_OK, idx, lmat, sl, valid)
         if status == STATUS_OK and len(sc["candidates"]) == 0:
             status = STATUS_NO_CANDIDATE
@@ -747,11 +823,14 @@ class DirectionalDetector:
         disp_k = np.tile(g.disp, (len(g.anchors), 1))
         start_w = end_w - disp_k * float(np.clip((stamp - grid[0]) / cfg.window_s, 0, 1))
         end_s = self._to_src(end_w)
+        centre_s = end_s.copy()
+        for k_op, (mx, my) in self._map_centres.items():   # map detections: the map peak
+            centre_s[k_op] = self._map_to_src(mx, my)
         td = tic()
         self._stage = {"gather": tb - ta, "fft": tc - tb, "score": td - tc}
         return SpectraResult(
             stamp=stamp, image_size=g.src_size, freqs=freqs.astype(np.float32),
-            start=self._to_src(start_w), end=end_s, centre=end_s.copy(),
+            start=self._to_src(start_w), end=end_s, centre=centre_s,
             direction=np.tile(np.arange(g.num_dirs, dtype=np.int32), len(g.anchors)),
             velocity=np.tile(g.unit, (len(g.anchors), 1)).astype(np.float32),
             amplitude=amp.astype(np.float32, copy=False),
@@ -933,6 +1012,7 @@ class DirectionalDetector:
 
         ok_amp = (peak >= cfg.min_amplitude) & valid
         na = len(g.anchors)
+        self._map_centres = {}
         contrast = np.zeros(k)
         novelty = np.full(k, np.nan)
         if cfg.scoring == "ratio":
@@ -941,6 +1021,18 @@ class DirectionalDetector:
         elif cfg.scoring == "bhattacharyya":
             score = sim
             passing = ok_amp & (sim >= cfg.similarity_threshold)
+        elif cfg.scoring == "map":
+            score = np.asarray(peak * np.minimum(1.0, prom / max(cfg.min_prominence, eps)),
+                               np.float32)
+            smap = self._kick_map(masks, resolvable)
+            cands = self._map_candidates(smap, score, resolvable)
+            self.last_metrics = {"peak": peak, "prominence": prom, "similarity": sim,
+                                 "ratio": ratio, "contrast": contrast, "novelty": novelty,
+                                 "valid": valid, "score": score, "map": smap,
+                                 **self._map_metrics}
+            return {"band_energy": band_e.astype(np.float32),
+                    "ratio": ratio.astype(np.float32), "similarity": sim.astype(np.float32),
+                    "kick_hz": kick.astype(np.float32), "score": score, "candidates": cands}
         else:
             # reference levels from the operators that saw the scene (in view)
             pv = np.where(valid, peak, 0.0).astype(np.float32)
@@ -975,6 +1067,137 @@ class DirectionalDetector:
         return {"band_energy": band_e.astype(np.float32), "ratio": ratio.astype(np.float32),
                 "similarity": sim.astype(np.float32), "kick_hz": kick.astype(np.float32),
                 "score": score, "candidates": cands}
+
+    # ------------------------------------------------------------------ kick map
+    def _kick_map(self, masks: dict, resolvable: bool) -> np.ndarray:
+        """The smoothed dense kick score map (map px, newest-image coordinates).
+
+        Every map pixel is a stationary operator on the lightly blurred, ego-aligned frames:
+        its spectrum (the same weighting and DFT as the operators) gives the energy in the
+        kick bins (the band and its second harmonic) and the total. Both are pooled over a
+        small neighbourhood; the score is the pooled fraction of energy in the kick bins
+        times the square root of the pooled kick energy against the frame's median (a local
+        spatial background). The map is smoothed over ``map_tau_s`` in scene-fixed
+        coordinates (shifted with the camera's measured motion)."""
+        cfg = self.cfg
+        sl, lmat = self._map_in
+        mw, mh = self._msize
+        n = len(sl)
+        hw = mw * mh
+        head = self._head
+        lim = max(1, int(math.ceil(self._geo.ego_lim / 2 ** (cfg.map_scale - 1))))
+        de = np.clip(self._megoi[sl] - self._megoi[head], -lim, lim)          # (N, 2)
+        xs = np.clip(np.arange(mw)[None, :] + de[:, 0:1], 0, mw - 1)          # (N, mw)
+        ys = np.clip(np.arange(mh)[None, :] + de[:, 1:2], 0, mh - 1)          # (N, mh)
+        flat = (sl[:, None, None].astype(np.int64) * hw + ys[:, :, None] * mw
+                + xs[:, None, :])
+        stack = np.take(self._mbuf.reshape(-1), flat.reshape(n, hw))          # (N, P)
+        xf = cv2.gemm(lmat, stack, 1.0, None, 0.0, flags=cv2.GEMM_1_T)       # (2F, P)
+        nb = lmat.shape[1] // 2
+        a2 = xf[:nb] ** 2 + xf[nb:] ** 2                                      # (F, P)
+        kick_bins = np.unique(np.concatenate([b for _, b, _ in masks["bands"]]))
+        low_bins = np.flatnonzero(np.arange(nb) < kick_bins.min())
+        # per-pixel energies (kick bins, below the band, all), pooled (pooling is linear)
+        sums = np.empty((mh, mw, 3), np.float32)
+        sums[:, :, 0] = a2[kick_bins].sum(axis=0).reshape(mh, mw)
+        sums[:, :, 1] = (a2[low_bins].sum(axis=0).reshape(mh, mw) if len(low_bins)
+                         else 0.0)
+        sums[:, :, 2] = a2.sum(axis=0).reshape(mh, mw)
+        sig = cfg.map_pool
+        ks = 2 * int(math.ceil(3 * sig)) + 1
+        pooled = cv2.GaussianBlur(sums, (ks, ks), sig, borderType=cv2.BORDER_REFLECT)
+        eb, el, ea = pooled[:, :, 0], pooled[:, :, 1], pooled[:, :, 2]
+        # pixels that saw their scene point inside the frame for the whole window
+        ok = np.ones((mh, mw), bool)
+        ok[:, :max(0, -int(de[:, 0].min()))] = False
+        ok[:, mw - max(0, int(de[:, 0].max())):] = False
+        ok[:max(0, -int(de[:, 1].min())), :] = False
+        ok[mh - max(0, int(de[:, 1].max())):, :] = False
+        bm = _MAP_BORDER            # the image border: replicated pixels, entering content
+        ok[:bm, :] = False
+        ok[mh - bm:, :] = False
+        ok[:, :bm] = False
+        ok[:, mw - bm:] = False
+        floor = np.float32(cfg.min_amplitude ** 2)
+        bg = float(np.median(eb[ok])) if ok.any() else float(np.median(eb))
+        frac = eb / (ea + floor)
+        contrast = eb / (bg + floor)
+        raw = frac * np.sqrt(contrast)
+        if len(low_bins) and cfg.map_max_low < 1.0:
+            low = el / (ea + floor)
+            lim_low = max(cfg.map_max_low, 1e-6)
+            raw = raw * np.clip(2.0 * (lim_low - low) / lim_low, 0.0, 1.0)
+        raw = np.where(ok, raw, 0.0).astype(np.float32)
+        self._map_metrics = {"map_band": eb, "map_low": el, "map_all": ea, "map_raw": raw}
+        # smoothing in scene-fixed coordinates
+        ema = self._map_ema
+        egoi = self._megoi[head].copy()
+        dtf = self._frame_dt
+        if ema is None or not resolvable or cfg.map_tau_s <= 0 or dtf <= 0:
+            out = raw
+        else:
+            d = np.clip(self._map_egoi - egoi, -lim, lim)     # old(p + egoi_old - egoi_new)
+            px = np.clip(np.arange(mw) - d[0], 0, mw - 1)
+            py = np.clip(np.arange(mh) - d[1], 0, mh - 1)
+            prev = ema[py[:, None], px[None, :]]
+            a = np.float32(1.0 - math.exp(-dtf / cfg.map_tau_s))
+            out = prev + a * (raw - prev)
+        if self._map_egoi is not None:
+            dx, dy = (int(v) for v in (self._map_egoi - egoi))
+            self._map_prev = [(px - dx, py - dy) for px, py in self._map_prev]
+        self._map_ema, self._map_egoi = out, egoi
+        return out
+
+    def _map_to_src(self, mx: float, my: float) -> tuple[float, float]:
+        f = 2 ** (self.cfg.map_scale - 1)
+        wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
+        p = self._to_src(np.array([[wx, wy]], np.float64))[0]
+        return float(p[0]), float(p[1])
+
+    def _map_candidates(self, smap: np.ndarray, op_score: np.ndarray,
+                        resolvable: bool) -> np.ndarray:
+        """Local maxima of the smoothed map above ``map_threshold``, best first, each
+        reported as the best operator (by in-band peak) of the nearest anchor; its
+        ``centre`` becomes the map peak. Operator scores are replaced by the map value."""
+        cfg, g = self.cfg, self._geo
+        self._map_centres = {}
+        if not resolvable:
+            self._map_prev = []
+            return np.zeros(0, np.int32)
+        mw, mh = self._msize
+        f = 2 ** (cfg.map_scale - 1)
+        ny, nx = g.grid_shape
+        rad = max(1, int(round(0.5 * max(mw / nx, mh / ny) * max(cfg.nms_radius, 1))))
+        dil = cv2.dilate(smap, np.ones((2 * rad + 1, 2 * rad + 1), np.uint8))
+        thr = np.full(smap.shape, np.float32(cfg.map_threshold))
+        prev = self._map_prev
+        if prev and cfg.map_hold < 1.0:
+            yy, xx = np.mgrid[0:mh, 0:mw]
+            for px, py in prev:
+                near = (xx - px) ** 2 + (yy - py) ** 2 <= (2 * rad) ** 2
+                thr[near] = np.float32(cfg.map_threshold * cfg.map_hold)
+        peaks = np.flatnonzero((smap >= dil) & (smap >= thr))
+        self._map_prev = []
+        if len(peaks) == 0:
+            return np.zeros(0, np.int32)
+        peaks = peaks[np.argsort(-smap.reshape(-1)[peaks], kind="stable")]
+        nd = g.num_dirs
+        per = op_score.reshape(len(g.anchors), nd)
+        out: list[int] = []
+        for pidx in peaks:
+            my, mx = divmod(int(pidx), mw)
+            wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
+            a = int(np.argmin(np.hypot(g.anchors[:, 0] - wx, g.anchors[:, 1] - wy)))
+            k = a * nd + int(np.argmax(per[a]))
+            if k in self._map_centres:
+                continue
+            op_score[k] = smap[my, mx]
+            self._map_centres[k] = (float(mx), float(my))
+            self._map_prev.append((mx, my))
+            out.append(k)
+            if len(out) >= cfg.max_candidates:
+                break
+        return np.array(out, np.int32)
 
     def _persistence_gate(self, passing: np.ndarray, frame_dt: float) -> np.ndarray:
         """Keep operators whose anchor neighbourhood (3x3 anchors) has had a passing

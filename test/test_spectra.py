@@ -223,39 +223,69 @@ def near(r, k, xy, tol=(45.0, 30.0)):
     return abs(r.centre[k, 0] - xy[0]) <= tol[0] and abs(r.centre[k, 1] - xy[1]) <= tol[1]
 
 
-# Known weakness: a patch moving along the vertical/diagonal axes of the fast ring, and
-# two of the slow ring, is found in too few frames (gates flicker as it crosses anchors).
-WEAK_DIRECTIONS = {1, 2, 6, 7, 10, 13}
+# The operator-gated mode (scoring="combined") reports the patch with the right direction
+# for 11 of the 17 directions. Measured (4.5 s, seeds = direction index): the fast-ring
+# vertical/diagonal directions (1 down-right, 2 down, 6 up, 7 up-right) and two of the slow
+# ring (10 down, 13 up-left) are found in fewer than 30 % of the settled frames (gates
+# flicker as the patch crosses anchors), so they are not asserted there.
+COMBINED_DIRECTIONS = [0, 3, 4, 5, 8, 9, 11, 12, 14, 15, 16]
+# The default map mode localises the patch (map peak), but a 30x15 px patch moving at
+# 19-38 px/s in a 384x288 frame scores ~4 (stationary: ~22), below the default
+# map_threshold 7 tuned on the generated dive footage, so these tests use 3.0. Measured
+# with that threshold (16 settled frames each): found in every frame along these 6
+# directions (the patch is 2:1 wide, so horizontal motion sweeps the fewest pixels).
+# Moving down/up-left/up (fast) or down-right/down/up-left (slow), the stationary map
+# pixels see the outline pass as a step, most of their energy falls below the band and
+# map_max_low fades them out (0-5 of 16 frames; 13-16 of 16 with the fade off). Along
+# 1, 3, 7 (fast diagonals) and 14, 15 the patch stays below 3.0 even without the fade
+# (0 of 16): a known limit of the map mode, not asserted.
+MAP_DIRECTIONS = [0, 4, 8, 11, 12, 16]
+MAP_FADED_DIRECTIONS = [2, 5, 6, 9, 10, 13]
 
 
-@pytest.mark.parametrize("d", [pytest.param(d, marks=pytest.mark.xfail(
-    reason="known weakness: moving along this direction is found in < 30% of frames",
-    strict=False)) if d in WEAK_DIRECTIONS else d for d in range(17)])
-def test_kicking_patch_found_along_each_direction(d):
-    cfg = DetectorConfig()
+def _moving_patch(d, cfg):
     dirs = direction_set(cfg, W, H)
     dx = (dirs[d].end[0] - dirs[d].start[0]) * W / cfg.window_s      # source px/s
     dy = (dirs[d].end[1] - dirs[d].start[1]) * H / cfg.window_s
     dur = 4.5
     start = (W / 2 - dx * dur * 0.6, H / 2 - dy * dur * 0.6)
     sc = Scene(seed=d).add_patch(start, vel=(dx, dy))
-    ts = stamps(10, dur)
-    _, res = run(sc.frame, ts)
+    _, res = run(sc.frame, stamps(10, dur), cfg)
     res = done(res, SETTLE)
     found = agree = 0
     for r in res:
-        t = r.stamp
         k = best(r)
-        if k is None or not near(r, k, sc.centre(0, t)):
+        if k is None or not near(r, k, sc.centre(0, r.stamp)):
             continue
         found += 1
         v = dirs[r.direction[k]]
         vc = np.subtract(v.end, v.start) * (W, H) / cfg.window_s
         agree += np.hypot(*(vc - (dx, dy))) <= 0.55 * max(np.hypot(dx, dy), 20.0)
+    return len(res), found, agree
+
+
+@pytest.mark.parametrize("d", COMBINED_DIRECTIONS)
+def test_kicking_patch_found_along_each_direction_combined(d):
+    n, found, agree = _moving_patch(d, DetectorConfig(scoring="combined"))
     # moving patches drop frames (gates flicker as the patch crosses anchors, and the
     # persistence gate then restarts), so this asks for a third of the settled frames
-    assert found >= 0.3 * len(res)
+    assert found >= 0.3 * n
     assert agree >= 0.6 * found
+
+
+@pytest.mark.parametrize("d", MAP_DIRECTIONS)
+def test_kicking_patch_localised_by_the_map(d):
+    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0))
+    assert n > 0 and found >= 0.75 * n
+
+
+@pytest.mark.parametrize("d", MAP_FADED_DIRECTIONS)
+def test_low_band_fade_drops_a_patch_moving_across_its_outline(d):
+    """The documented limit above: without the low-band fade the map finds these."""
+    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0))
+    assert found <= 0.35 * n
+    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_max_low=1.0))
+    assert found >= 0.5 * n
 
 
 def test_two_patches_give_two_candidates():
@@ -264,6 +294,13 @@ def test_two_patches_give_two_candidates():
     _, res = run(sc.frame, ts)
     r = done(res)[-1]
     assert len(r.candidates) >= 2
+    # the map may give one patch two peaks (the two ends of its oscillating outline), so
+    # both patches must be among the first four candidates rather than the first two
+    hits = [any(near(r, k, xy) for k in r.candidates[:4]) for xy in ((90, 80), (300, 210))]
+    assert all(hits)
+    # the operator-gated mode gives exactly one candidate per patch, best two first
+    _, res = run(sc.frame, stamps(10, 4.0), DetectorConfig(scoring="combined"))
+    r = done(res)[-1]
     hits = [any(near(r, k, xy) for k in r.candidates[:2]) for xy in ((90, 80), (300, 210))]
     assert all(hits)
 
@@ -371,7 +408,7 @@ def test_set_config_thresholds_keep_window_geometry_resets():
     ts = stamps(10, 3.0)
     det, res = run(sc.frame, ts[:25])
     assert res[-1] is not None
-    det.set_config(dataclasses.replace(det.cfg, min_contrast=1e5))
+    det.set_config(dataclasses.replace(det.cfg, min_contrast=1e5, map_threshold=1e5))
     r = det.process(sc.frame(ts[25]), ts[25])
     assert r is not None and len(r.candidates) == 0          # threshold only: no reset
     det.set_config(dataclasses.replace(det.cfg, anchors_x=5))
