@@ -92,6 +92,22 @@ def stop_nodes(procs, timeout: float = 10.0) -> dict[str, int]:
     return codes
 
 
+def prepare_run(out: Path, rec_name: str) -> tuple[dict, Path]:
+    """Output folder, the DDS environment (also set for this process, before rclpy starts)
+    and a fresh path for the recording."""
+    import shutil
+
+    out.mkdir(parents=True, exist_ok=True)
+    env = ros_env()
+    os.environ.update({k: env[k] for k in ("RMW_IMPLEMENTATION",
+                                            "FASTRTPS_DEFAULT_PROFILES_FILE",
+                                            "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    rec_path = out / rec_name
+    if rec_path.exists():
+        shutil.rmtree(rec_path)
+    return env, rec_path
+
+
 def wait_for(pred, timeout: float, step: float = 0.1) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -108,22 +124,13 @@ def run_demo(a) -> int:
         return run_sim_demo(a)
     bag = Path(a.bag) if a.bag else default_bag()
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    env = ros_env()
-    os.environ.update({k: env[k] for k in ("RMW_IMPLEMENTATION",
-                                            "FASTRTPS_DEFAULT_PROFILES_FILE",
-                                            "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    env, rec_path = prepare_run(out, "outputs")
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from diver_follow.bags import BagError
     from diver_follow.replay import BagPlayer, TopicRecorder
 
-    rec_path = out / "outputs"
-    if rec_path.exists():
-        import shutil
-
-        shutil.rmtree(rec_path)
     print(f"demo: bag {bag} (SYNTHETIC footage), output in {out}/")
     rclpy.init()
     player = recorder = None

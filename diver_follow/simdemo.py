@@ -5,8 +5,6 @@ as four processes over DDS. Reports how well the robot kept the diver in view.""
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import sys
 import threading
 import time
@@ -14,27 +12,20 @@ from pathlib import Path
 
 import numpy as np
 
-from diver_follow.demo import (OUTPUTS, _spin, ros_env, start_nodes, stop_nodes, wait_for)
+from diver_follow.demo import OUTPUTS, _spin, prepare_run, start_nodes, stop_nodes, wait_for
 
 SIM_TOPICS = dict(OUTPUTS, **{"/ground_truth": "diagnostic_msgs/msg/DiagnosticArray"})
 
 
 def run_sim_demo(a) -> int:
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
     duration = a.duration or 30.0
-    env = ros_env()
-    os.environ.update({k: env[k] for k in ("RMW_IMPLEMENTATION",
-                                            "FASTRTPS_DEFAULT_PROFILES_FILE",
-                                            "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    env, rec_path = prepare_run(out, "sim_outputs")
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from diver_follow.replay import TopicRecorder
 
-    rec_path = out / "sim_outputs"
-    if rec_path.exists():
-        shutil.rmtree(rec_path)
     print(f"demo --sim: closed loop on SYNTHETIC scene, {duration:g} s, output in {out}/")
     rclpy.init()
     procs, recorder = {}, None

@@ -122,3 +122,11 @@ def test_silence_turns_the_track_lost_then_searching(ros_context, executor, spin
     states = [wire.decode_track(m).state for m in rig.tracks]
     assert spin(executor, lambda: rig.trk.last.state == "lost", 2.0), states[-5:]
     assert spin(executor, lambda: rig.trk.last.state == "searching", 3.0)
+
+
+def test_tracker_publish_rate_is_live(ros_context, executor):
+    rig = Rig(ros_context, executor)
+    r = rig.trk.set_parameters([Parameter("publish_rate", value=5.0)])[0]
+    assert r.successful and abs(rig.trk.timer.timer_period_ns - 2e8) < 1
+    r = rig.trk.set_parameters([Parameter("publish_rate", value=0.0)])[0]
+    assert not r.successful and "publish_rate" in r.reason

@@ -69,6 +69,13 @@ def diagnostic(node, name: str, level: int, message: str, values: dict):
     return arr
 
 
+def replace_timer(node, timer, rate_hz: float, callback):
+    """A live rate change: the old timer is cancelled and destroyed, a new one returned."""
+    timer.cancel()
+    node.destroy_timer(timer)
+    return node.create_timer(1.0 / rate_hz, callback)
+
+
 def run_node(factory: Callable, args=None) -> int:
     """The Jazzy main() idiom: init, spin, clean shutdown on Ctrl-C or external shutdown.
 

@@ -63,11 +63,7 @@ class ServoNode(Node):
 
     def _on_core(self, cfg, changed):
         self.ctl.set_config(cfg)  # ValueError -> the change is rejected with the reason
-        if "rate" in changed and cfg.rate != self._rate:
-            self._rate = cfg.rate
-            self.timer.cancel()
-            self.destroy_timer(self.timer)
-            self.timer = self.create_timer(1.0 / cfg.rate, self._on_timer)
+        # (rate is read-only: the timer keeps its period)
 
     def _on_enable(self, request, response):
         self.ctl.enable(bool(request.data))

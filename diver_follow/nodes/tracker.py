@@ -27,7 +27,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
 from diver_follow import wire
-from diver_follow.nodes.common import STREAM_QOS, diagnostic, header_at, now_sec, run_node
+from diver_follow.nodes.common import (STREAM_QOS, diagnostic, header_at, now_sec,
+                                       replace_timer, run_node)
 from diver_follow.config_tables import TRACKER_NODE_PARAMS, TrackerNodeConfig
 from diver_follow.params import ParamBinding
 from diver_follow.tracking import TRACKER_PARAMS, DiverTracker, TrackerConfig
@@ -66,9 +67,7 @@ class TrackerNode(Node):
 
     def _on_node_params(self, cfg, changed):
         if "publish_rate" in changed:
-            self.timer.cancel()
-            self.destroy_timer(self.timer)
-            self.timer = self.create_timer(1.0 / cfg.publish_rate, self._on_timer)
+            self.timer = replace_timer(self, self.timer, cfg.publish_rate, self._on_timer)
 
     def _on_spectra(self, msg):
         try:
