@@ -24,7 +24,9 @@ def read_messages(path, topic):
 
 
 def _ns(stamp_sec: float) -> int:
-    return int(round(stamp_sec * 1e9))
+    """A stamp in seconds as a matching key. Float seconds near 1.7e9 only hold about
+    0.25 us, so keys are whole microseconds (exact), not nanoseconds."""
+    return int(round(stamp_sec * 1e6))
 
 
 def recorded_tracks(rec_path) -> dict[int, wire.TrackMessage]:
