@@ -217,6 +217,7 @@ def plot_error(res: dict, path):
 
     s = res["_series"]
     t = np.asarray(s["stamp"], float)
+    t = t - t[0] if t.size else t
     fig, ax = plt.subplots(figsize=(8, 3))
     ax.plot(t, s["error"], lw=1, label="centre error (px)")
     ax.fill_between(t, 0, 1, where=np.asarray(s["present"], bool), color="green", alpha=0.08,

@@ -195,6 +195,7 @@ def write_plot(path, run: TrackRun):
     import matplotlib.pyplot as plt
 
     t = np.array([float(r["stamp"]) for r in run.rows]) if run.rows else np.zeros(0)
+    t = t - t[0] if t.size else t  # seconds from the first frame (bag stamps are ~1.7e9)
     x = np.array([float(r["x"]) if r["x"] != "" else np.nan for r in run.rows])
     y = np.array([float(r["y"]) if r["y"] != "" else np.nan for r in run.rows])
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
@@ -207,7 +208,7 @@ def write_plot(path, run: TrackRun):
         if m.any():
             ax.fill_between(t, 0, 1, where=m, color=c, alpha=0.15,
                             transform=ax.get_xaxis_transform(), label=s)
-    ax.set_xlabel("time (s)")
+    ax.set_xlabel("time from the first frame (s)")
     ax.set_ylabel("image position (px)")
     ax.set_title("tracked diver position")
     ax.legend(loc="best", fontsize=8)
