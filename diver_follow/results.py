@@ -1,6 +1,7 @@
-"""``diver-follow results``: the README's results table. Every bag in ``bags/`` and every
-scene type the generator makes (rendered afresh, seed 1, so not the bags' seed 0), run
-through the offline pipeline (the nodes' detector and tracker code) and scored."""
+"""``diver-follow results``: the README's results table. Every bag in ``bags/`` (seed 1)
+and every scene type the generator makes, rendered afresh with seed 2 (footage the bags do
+not contain), run through the offline pipeline (the nodes' detector and tracker code) and
+scored."""
 
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ def _window(params) -> float:
     return _detector_window(params)
 
 
-def score_scene(name: str, seconds: float, seed: int = 1, fps: float = 10.0,
+def score_scene(name: str, seconds: float, seed: int = 2, fps: float = 10.0,
                 params=None) -> dict:
     from diver_follow.footage import render_scene
 
