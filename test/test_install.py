@@ -38,9 +38,12 @@ def _check_prefix(prefix: Path):
 def test_wheel_install_puts_executables_in_lib(tmp_path):
     src = _copy_source(tmp_path)
     prefix = tmp_path / "prefix"
+    # --ignore-installed: without it pip uninstalls the venv's own copy of the package
+    # while installing into the other prefix
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
                     "--no-build-isolation", "--disable-pip-version-check",
-                    "--prefix", str(prefix), str(src)], check=True, capture_output=True)
+                    "--ignore-installed", "--prefix", str(prefix), str(src)], check=True,
+                   capture_output=True)
     # pip puts console scripts in bin/; ros2 run looks in lib/<package>
     _check_prefix_wheel(prefix)
 
