@@ -25,6 +25,10 @@ setup(
         ('share/' + package_name + '/config', sorted(glob('config/*'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
         ('lib/' + package_name, node_executables),
+    ] + [
+        # the small SYNTHETIC sample bags: the demo's default input
+        ('share/' + package_name + '/bags/' + bag.split('/')[-1], sorted(glob(bag + '/*')))
+        for bag in sorted(glob('bags/*'))
     ],
     install_requires=['setuptools'],
     zip_safe=True,

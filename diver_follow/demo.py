@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+from diver_follow.pipeline import share_file
+
 CAMERA = "/camera/image_raw"
 OUTPUTS = {
     "/diver/spectra": "sensor_msgs/msg/PointCloud2",
@@ -33,21 +34,8 @@ OUTPUTS = {
 }
 
 
-def share_file(*parts) -> Path:
-    """A file of the package: the installed share dir if there is one, else the source."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        p = Path(get_package_share_directory("diver_follow"), *parts)
-        if p.exists():
-            return p
-    except Exception:  # no ament index entry: a source checkout
-        pass
-    return ROOT.joinpath(*parts)
-
-
 def default_bag() -> Path:
-    return ROOT / "bags" / "pool"
+    return share_file("bags", "pool")
 
 
 def ros_env() -> dict:

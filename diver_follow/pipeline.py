@@ -125,14 +125,28 @@ class Pipeline:
         return StepOutput(stamp, result, est, self.range_proxy)
 
 
-def default_reference_file() -> Path:
-    """config/reference_spectrum.yaml: from the installed share dir, else the source tree."""
+def share_file(*parts) -> Path:
+    """A file the package installs under ``share/diver_follow`` (config/, launch/).
+
+    Looked up through the ament index (a colcon or ROS install), then under this Python's
+    prefix (a pip install into a venv), then in the source tree (a plain checkout).
+    """
+    import sys
+
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        p = Path(get_package_share_directory("diver_follow")) / "config"
-        if (p / "reference_spectrum.yaml").is_file():
-            return p / "reference_spectrum.yaml"
-    except Exception:  # no ament index (plain source checkout): use the source tree
+        p = Path(get_package_share_directory("diver_follow"), *parts)
+        if p.exists():
+            return p
+    except Exception:  # no ament index entry on this path: try the other places
         pass
-    return Path(__file__).resolve().parent.parent / "config" / "reference_spectrum.yaml"
+    p = Path(sys.prefix, "share", "diver_follow", *parts)
+    if p.exists():
+        return p
+    return Path(__file__).resolve().parent.parent.joinpath(*parts)
+
+
+def default_reference_file() -> Path:
+    """config/reference_spectrum.yaml as installed (or from the source tree)."""
+    return share_file("config", "reference_spectrum.yaml")

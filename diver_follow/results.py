@@ -12,7 +12,6 @@ from pathlib import Path
 from diver_follow.evaluate import GTFrame, evaluate
 from diver_follow.offline import run_frames
 
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def _gt(frames_truth) -> dict[int, GTFrame]:
@@ -60,7 +59,9 @@ def results_table(seconds: float = 20.0, as_json: bool = False, params=None) -> 
     from diver_follow.footage import SCENES
 
     rows = []
-    for bag in sorted(p for p in (ROOT / "bags").iterdir() if p.is_dir()):
+    from diver_follow.pipeline import share_file
+
+    for bag in sorted(p for p in share_file("bags").iterdir() if p.is_dir()):
         rows.append((f"bag {bag.name}", score_bag(bag, params)))
     for name in SCENES:
         rows.append((f"scene {name}", score_scene(name, seconds, params=params)))

@@ -17,7 +17,7 @@ NODES = ("detector", "tracker", "servo", "sim")
 def _copy_source(dst: Path) -> Path:
     src = dst / "diver_follow"
     ignore = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__",
-                                    "*.egg-info", "bags", "docs")
+                                    "*.egg-info", "docs", "out")
     shutil.copytree(ROOT, src, ignore=ignore)
     return src
 
@@ -59,6 +59,7 @@ def _check_prefix_wheel(prefix: Path):
             / "diver_follow").is_file()
     assert (prefix / "share" / "diver_follow" / "package.xml").is_file()
     assert (prefix / "share" / "diver_follow" / "config" / "diver_follow.yaml").is_file()
+    assert (prefix / "share" / "diver_follow" / "bags" / "pool" / "metadata.yaml").is_file()
 
 
 def test_colcon_build_layout(tmp_path):
