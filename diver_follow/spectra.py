@@ -512,6 +512,16 @@ def _synthetic_kick_spectra(cfg: DetectorConfig, m: int, dt: float) -> np.ndarra
 # --------------------------------------------------------------------------- detector
 
 
+def _shift_sub(src: np.ndarray, fx: float, fy: float, dst: np.ndarray) -> None:
+    """dst(x, y) = src(x + fx, y + fy) for 0 <= fx, fy < 1: bilinear, replicated border.
+    A 2x2 correlation (cv2.filter2D) rather than cv2.warpAffine: OpenCV 4.x's warpAffine
+    quantises the bilinear weights to 1/32 px (errors up to ~1 % of the signal), 5.x does
+    not; filter2D is exact float in both (and faster)."""
+    k = np.array([[(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy)],
+                  [(1.0 - fx) * fy, fx * fy]], np.float32)
+    cv2.filter2D(src, -1, k, dst=dst, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+
+
 class DirectionalDetector:
     """Sliding-window directional Fourier detector (see the module docstring)."""
 
@@ -682,7 +692,10 @@ class DirectionalDetector:
             # phase correlation on the half-size reduced image (cheap; shift x2)
             small = cv2.pyrDown(red)
             if self._prev_red is not None and self._prev_red.shape == small.shape:
-                (dx, dy), resp = cv2.phaseCorrelate(self._prev_red, small,
+                # OpenCV 4.x phaseCorrelate multiplies its inputs by the window in
+                # place (5.x does not): pass copies so the stored frame stays unwindowed
+                # (else the next call correlates a hann^2- against a hann-windowed frame).
+                (dx, dy), resp = cv2.phaseCorrelate(self._prev_red.copy(), small.copy(),
                                                     self._hann(small.shape[1], small.shape[0]))
                 lim = 0.125 * ww
                 if (resp >= cfg.ego_min_response and math.isfinite(dx) and math.isfinite(dy)
@@ -709,10 +722,7 @@ class DirectionalDetector:
         slot = (self._head + 1) % self._cap
         fl = np.floor(self._ego)
         fx, fy = self._ego - fl
-        mat = np.array([[1.0, 0.0, fx], [0.0, 1.0, fy]])
-        cv2.warpAffine(blur, mat, (self._wp, self._hp), dst=self._buf[slot],
-                       flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                       borderMode=cv2.BORDER_REPLICATE)
+        _shift_sub(blur, fx, fy, self._buf[slot])
         if cfg.scoring == "map":
             small = red
             for _ in range(cfg.map_scale - 1):
@@ -720,10 +730,7 @@ class DirectionalDetector:
             em = self._ego / float(2 ** (cfg.map_scale - 1))
             flm = np.floor(em)
             fmx, fmy = em - flm
-            mmat = np.array([[1.0, 0.0, fmx], [0.0, 1.0, fmy]])
-            cv2.warpAffine(small, mmat, self._msize, dst=self._mbuf[slot],
-                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                           borderMode=cv2.BORDER_REPLICATE)
+            _shift_sub(small, fmx, fmy, self._mbuf[slot])
             self._megoi[slot] = flm.astype(np.int64)
         self._head = slot
         self._count = min(self._count + 1, self._cap)
