@@ -43,14 +43,20 @@ class Harness:
     def yaw(self, c):
         return c.wrench.torque.z
 
+    def feed(self, spin, n=10, start=0, state=lambda k: "tracking"):
+        """Wait for the servo, then publish estimates 50 ms apart from `start`; returns t0."""
+        assert spin(self.ex, lambda: self.pub.get_subscription_count() > 0, 5)
+        if not hasattr(self, "t0"):
+            self.t0 = self.servo.get_clock().now().nanoseconds * 1e-9
+        for k in range(start, start + n):
+            self.pub.publish(track_msg(self.t0 + 0.05 * k, state=state(k)))
+            spin(self.ex, lambda: False, 0.05)
+        return self.t0
+
 
 def test_estimates_in_commands_out_with_stamps(ros_context, executor, spin):
     h = Harness(ros_context, executor)
-    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
-    t0 = h.servo.get_clock().now().nanoseconds * 1e-9
-    for k in range(10):
-        h.pub.publish(track_msg(t0 + 0.05 * k))
-        spin(executor, lambda: False, 0.05)
+    t0 = h.feed(spin)
     stamped = [c for c in h.cmds if c.header.frame_id == "base_link"
                and abs(wire.stamp_to_sec(c.header.stamp) - (t0 + 0.45)) < 1e-6]
     assert stamped, "a command carries the estimate's stamp"
@@ -63,11 +69,7 @@ def test_estimates_in_commands_out_with_stamps(ros_context, executor, spin):
 
 def test_silence_ramps_to_zero_within_stale_timeout(ros_context, executor, spin):
     h = Harness(ros_context, executor)
-    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
-    t0 = h.servo.get_clock().now().nanoseconds * 1e-9
-    for k in range(10):
-        h.pub.publish(track_msg(t0 + 0.05 * k))
-        spin(executor, lambda: False, 0.05)
+    h.feed(spin)
     assert abs(h.yaw(h.cmds[-1])) > 0.01
     n = len(h.cmds)
     # stale_timeout 0.3 + ramp 0.2 + one period (0.02): zero by then, and it stays zero
@@ -80,29 +82,18 @@ def test_silence_ramps_to_zero_within_stale_timeout(ros_context, executor, spin)
 
 def test_lost_state_means_zero(ros_context, executor, spin):
     h = Harness(ros_context, executor)
-    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
-    t0 = h.servo.get_clock().now().nanoseconds * 1e-9
-    for k in range(30):
-        state = "tracking" if k < 10 else "lost"
-        h.pub.publish(track_msg(t0 + 0.05 * k, state=state))
-        spin(executor, lambda: False, 0.05)
+    h.feed(spin, n=30, state=lambda k: "tracking" if k < 10 else "lost")
     assert h.yaw(h.cmds[-1]) == 0.0
 
 
 def test_disabled_publishes_zeros_and_service_enables(ros_context, executor, spin):
     h = Harness(ros_context, executor, enabled=False)
-    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
-    t0 = h.servo.get_clock().now().nanoseconds * 1e-9
-    for k in range(5):
-        h.pub.publish(track_msg(t0 + 0.05 * k))
-        spin(executor, lambda: False, 0.05)
+    h.feed(spin, n=5)
     assert h.cmds and all(h.yaw(c) == 0.0 for c in h.cmds)
     assert h.cli.wait_for_service(timeout_sec=5)
     fut = h.cli.call_async(SetBool.Request(data=True))
     assert spin(executor, fut.done, 5) and fut.result().success
-    for k in range(5, 15):
-        h.pub.publish(track_msg(t0 + 0.05 * k))
-        spin(executor, lambda: False, 0.05)
+    h.feed(spin, n=10, start=5)
     assert h.yaw(h.cmds[-1]) < -0.01
 
 

@@ -141,6 +141,18 @@ class _Sprite:
     uv: np.ndarray
 
 
+def _clip(sp: _Sprite, W: int, H: int):
+    """The part of a sprite inside a WxH image: ((iy0, iy1, ix0, ix1), sprite slices), or
+    None when it lies outside."""
+    h, w = sp.alpha.shape
+    ax0, ay0 = max(0, -sp.x0), max(0, -sp.y0)
+    ix0, iy0 = sp.x0 + ax0, sp.y0 + ay0
+    ix1, iy1 = min(W, sp.x0 + w), min(H, sp.y0 + h)
+    if ix1 <= ix0 or iy1 <= iy0:
+        return None
+    return (iy0, iy1, ix0, ix1), (slice(ay0, ay0 + iy1 - iy0), slice(ax0, ax0 + ix1 - ix0))
+
+
 def _wrap(a):
     """Angle(s) wrapped to [-pi, pi)."""
     return a - TWO_PI * np.floor((a + math.pi) * (1.0 / TWO_PI))
@@ -708,16 +720,13 @@ class World:
                 sprites.append(sp)
         sprites.sort(key=lambda s: -s.depth)
         for sp in sprites:
-            h, w = sp.alpha.shape
-            ax0, ay0 = max(0, -sp.x0), max(0, -sp.y0)
-            ix0, iy0 = sp.x0 + ax0, sp.y0 + ay0
-            ix1, iy1 = min(W, sp.x0 + w), min(H, sp.y0 + h)
-            if ix1 <= ix0 or iy1 <= iy0:
+            clip = _clip(sp, W, H)
+            if clip is None:
                 continue
-            a = sp.alpha[ay0:ay0 + iy1 - iy0, ax0:ax0 + ix1 - ix0]
+            (iy0, iy1, ix0, ix1), src = clip
             roi = img[iy0:iy1, ix0:ix1]
-            roi *= (1.0 - a)[..., None]
-            roi += sp.rgb[ay0:ay0 + iy1 - iy0, ax0:ax0 + ix1 - ix0]
+            roi *= (1.0 - sp.alpha[src])[..., None]
+            roi += sp.rgb[src]
         self._particles(img, cam, t)
         truth = self._truth(cam, t, sprites)
         img = cv2.multiply(img, self._vignette, scale=float(self.light_level(t)))
@@ -747,17 +756,15 @@ class World:
         vis: dict[int, float] = {}
         boxes: dict[int, tuple[int, int, int, int]] = {}
         for sp in reversed(sprites):  # near to far
-            h, w = sp.alpha.shape
-            ax0, ay0 = max(0, -sp.x0), max(0, -sp.y0)
-            ix0, iy0 = sp.x0 + ax0, sp.y0 + ay0
-            ix1, iy1 = min(W, sp.x0 + w), min(H, sp.y0 + h)
-            if ix1 <= ix0 or iy1 <= iy0:
+            clip = _clip(sp, W, H)
+            if clip is None:
                 continue
-            a = sp.alpha[ay0:ay0 + iy1 - iy0, ax0:ax0 + ix1 - ix0]
+            (iy0, iy1, ix0, ix1), src = clip
+            a = sp.alpha[src]
             o = occ[iy0:iy1, ix0:ix1]
             did = sp.drawable.diver_id
             if did is not None:
-                a8 = sp.alpha8[ay0:ay0 + iy1 - iy0, ax0:ax0 + ix1 - ix0]
+                a8 = sp.alpha8[src]
                 if cv2.countNonZero(a8) >= MIN_DIVER_PIXELS:
                     bx, by, bw, bh = cv2.boundingRect(a8)
                     boxes[did] = (ix0 + bx, iy0 + by, bw, bh)
