@@ -251,12 +251,20 @@ def test_flood_keeps_latency_bounded_and_counts_drops(ros_context, executor, spi
     # the detector works on recent frames, never a backlog: the frame it starts on is at
     # most the queue, the DDS reader's history (5) and one in flight behind the newest
     assert max(lag) <= depth + 5 + 2, max(lag)
-    assert det.frames_done > 0
 
     def dropped_in(m):
         kv = {v.key: v.value for v in m.status[0].values}
         return int(kv.get("frames_dropped_queue_full", -1))
     assert diags and dropped_in(diags[-1]) == det.dropped
+
+    # after the flood, frames at the camera's pace are detected again (how many flood frames
+    # were processed, and so whether a window filled during it, depends on the machine)
+    for k in range(n, n + 40):
+        msg = frames[k % len(frames)]
+        msg.header = header_at(1000.0 + k / FPS, "camera")
+        pub.publish(msg)
+        spin(executor, lambda: False, 0.03)
+    assert spin(executor, lambda: det.frames_done > 0, 10)
 
 
 # ------------------------------------------------------------------ parameters
