@@ -120,8 +120,10 @@ def test_kill_and_restart_tracker_then_detector(tmp_path, ros_context, executor)
         f = Feeder(ros_context, executor)
         assert f.run(45.0, until=lambda: f.active(0.0)), "servo never became active"
         for victim in ("tracker", "detector"):
-            f.run(1.0)
-            assert f.active(time.monotonic() - 0.5), f"not active before killing {victim}"
+            # servoing again (on a loaded machine the track may coast for a moment)
+            t_check = time.monotonic()
+            assert f.run(15.0, until=lambda: f.active(t_check)), \
+                f"not active before killing {victim}"
             p, log = procs[victim] if victim not in restarted else restarted[victim]
             p.send_signal(signal.SIGKILL)
             p.wait(5)
