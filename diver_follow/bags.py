@@ -141,23 +141,30 @@ def image_message(image: np.ndarray, stamp_ns: int, compressed: bool, jpeg_quali
                   is_bigendian=0, step=w * ch, data=img.reshape(-1))
 
 
+def truth_values(d) -> list[tuple[str, str]]:
+    """The key/values of one diver's ground-truth status (the one place with the layout;
+    the sim node publishes the same with rclpy classes)."""
+    x, y, w, h = d.box
+    vals = [
+        ("x", str(int(x))), ("y", str(int(y))), ("w", str(int(w))), ("h", str(int(h))),
+        ("cx", f"{d.centre[0]:.2f}"), ("cy", f"{d.centre[1]:.2f}"),
+        ("kick_hz", f"{d.kick_hz:.4f}"), ("direction", d.direction),
+    ]
+    for key, v in (("vx", d.velocity[0]), ("vy", d.velocity[1]), ("range_m", d.range_m),
+                   ("visible", d.visible)):
+        if math.isfinite(v):
+            vals.append((key, f"{v:.3f}"))
+    return vals
+
+
 def truth_message(truth: FrameTruth, stamp_ns: int, frame_id: str = FRAME_ID):
     """``DiagnosticArray`` with one ``DiagnosticStatus`` "diver/<id>" per diver."""
     status = []
     for d in truth.divers:
-        x, y, w, h = d.box
-        vals = [
-            ("x", str(int(x))), ("y", str(int(y))), ("w", str(int(w))), ("h", str(int(h))),
-            ("cx", f"{d.centre[0]:.2f}"), ("cy", f"{d.centre[1]:.2f}"),
-            ("kick_hz", f"{d.kick_hz:.4f}"), ("direction", d.direction),
-        ]
-        for key, v in (("vx", d.velocity[0]), ("vy", d.velocity[1]), ("range_m", d.range_m),
-                       ("visible", d.visible)):
-            if math.isfinite(v):
-                vals.append((key, f"{v:.3f}"))
         status.append(_DiagStatus(level=0, name=f"diver/{d.id}", message="diver",
                                   hardware_id="synthetic",
-                                  values=[_KeyValue(key=k, value=v) for k, v in vals]))
+                                  values=[_KeyValue(key=k, value=v)
+                                          for k, v in truth_values(d)]))
     return _DiagArray(header=_header(stamp_ns, frame_id), status=status)
 
 

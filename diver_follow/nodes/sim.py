@@ -24,19 +24,18 @@ from diver_follow.params import ParamBinding
 
 
 def truth_message(truth, header):
+    """Ground truth as in the bags (``bags.truth_values``), with rclpy message classes."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+    from diver_follow.bags import truth_values
 
     arr = DiagnosticArray()
     arr.header = header
-    for d in truth.divers:
-        st = DiagnosticStatus(level=DiagnosticStatus.OK, name=f"diver/{d.id}",
-                              message="SYNTHETIC ground truth", hardware_id="sim")
-        x, y, w, h = d.box
-        vals = {"x": x, "y": y, "w": w, "h": h, "cx": d.centre[0], "cy": d.centre[1],
-                "kick_hz": d.kick_hz}
-        st.values = [KeyValue(key=k, value=repr(float(v))) for k, v in vals.items()]
-        st.values.append(KeyValue(key="direction", value=str(d.direction)))
-        arr.status.append(st)
+    arr.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name=f"diver/{d.id}",
+                                   message="diver", hardware_id="synthetic",
+                                   values=[KeyValue(key=k, value=v)
+                                           for k, v in truth_values(d)])
+                  for d in truth.divers]
     return arr
 
 
