@@ -512,14 +512,52 @@ def _synthetic_kick_spectra(cfg: DetectorConfig, m: int, dt: float) -> np.ndarra
 # --------------------------------------------------------------------------- detector
 
 
-def _shift_sub(src: np.ndarray, fx: float, fy: float, dst: np.ndarray) -> None:
-    """dst(x, y) = src(x + fx, y + fy) for 0 <= fx, fy < 1: bilinear, replicated border.
-    A 2x2 correlation (cv2.filter2D) rather than cv2.warpAffine: OpenCV 4.x's warpAffine
-    quantises the bilinear weights to 1/32 px (errors up to ~1 % of the signal), 5.x does
-    not; filter2D is exact float in both (and faster)."""
+def _shift_sub(src: np.ndarray, fx: float, fy: float, dst: np.ndarray,
+               delta: float = 0.0) -> None:
+    """dst(x, y) = src(x + fx, y + fy) + delta for 0 <= fx, fy < 1: bilinear, replicated
+    border. A 2x2 correlation (cv2.filter2D) rather than cv2.warpAffine: OpenCV 4.x's
+    warpAffine quantises the bilinear weights to 1/32 px (errors up to ~1 % of the signal),
+    5.x does not; filter2D is exact float in both (and faster)."""
     k = np.array([[(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy)],
                   [(1.0 - fx) * fy, fx * fy]], np.float32)
-    cv2.filter2D(src, -1, k, dst=dst, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+    cv2.filter2D(src, -1, k, dst=dst, anchor=(0, 0), delta=delta,
+                 borderType=cv2.BORDER_REPLICATE)
+
+
+def _shift_int(src: np.ndarray, dx: int, dy: int, dst: np.ndarray | None = None) -> np.ndarray:
+    """dst[y, x] = src[clip(y + dy, 0, h - 1), clip(x + dx, 0, w - 1)]: a whole-pixel shift
+    with replicated border (exact copies, cv2.copyMakeBorder of the part that stays)."""
+    h, w = src.shape
+    x0, x1 = min(max(dx, 0), w - 1), max(min(w + dx, w), 1)
+    y0, y1 = min(max(dy, 0), h - 1), max(min(h + dy, h), 1)
+    left, top = min(max(-dx, 0), w - 1), min(max(-dy, 0), h - 1)
+    right, bottom = w - left - (x1 - x0), h - top - (y1 - y0)
+    out = cv2.copyMakeBorder(src[y0:y1, x0:x1], top, bottom, left, right,
+                             cv2.BORDER_REPLICATE, dst=dst)
+    if dst is not None and out.ctypes.data != dst.ctypes.data:
+        dst[...] = out
+    return out
+
+
+# Frames are gain-normalised to a mean of 100; the operators' ring buffer stores them minus
+# this level. The spectra do not change (the weighted demeaning removes any constant), but
+# the float32 products no longer carry the large common level: smaller rounding errors.
+_LEVEL = 100.0
+
+
+@dataclass(eq=False)
+class _Timing:
+    """Per-timing tables of ``DirectionalDetector._timing_tables``."""
+
+    m: int
+    dt: float
+    rel: np.ndarray          # (n,) newest stamp - window stamps (the cache key)
+    used: np.ndarray         # indices into the window's frames that the grid uses
+    lmat: np.ndarray         # (N, 2F) float32 resampling + weighting + demeaning + DFT
+    r: np.ndarray            # (D, N, 2) int trajectory offsets (floor)
+    frac: np.ndarray         # (D, N, 2) float32 sub-pixel parts
+    wmat: np.ndarray         # (D, 4N, 2F) float32 bilinear taps x lmat
+    rel0: np.ndarray         # (D, A, N) flat anchor + trajectory offsets (no ego, unclipped)
 
 
 class DirectionalDetector:
@@ -543,7 +581,9 @@ class DirectionalDetector:
         self._stamps = None
         self._egoi = None
         self._buf = None
-        self._flat = None
+        self._tcache = None     # per-timing tables (see _timing_tables)
+        self._dcache = None     # per ego-offset tables (see _offset_tables)
+        self._mcache = None     # kick-map view mask per ego-offset extent
         self._prev_red = None
         self._ego = np.zeros(2)
         self._last_stamp = None
@@ -569,6 +609,7 @@ class DirectionalDetector:
             self.reset()
         self._ref_cache = None
         self._mask_cache = None
+        self._tcache = self._dcache = self._mcache = None   # decay_s, bands: not reset fields
 
     def set_reference(self, reference) -> None:
         """Reference spectrum: a ``Reference``, a (freqs, amplitude) pair, or None (a
@@ -618,9 +659,17 @@ class DirectionalDetector:
         norm = cv2.GaussianBlur(ones, g.ksize, g.sigma[0], sigmaY=g.sigma[1],
                                 borderType=cv2.BORDER_CONSTANT)
         self._inv_norm = (1.0 / np.maximum(norm, 1e-6)).astype(np.float32)
-        self._buf = np.zeros((cap, self._hp, self._wp), np.float32)
+        hw = ww * wh
+        # The ring buffer of sampled frames, stored as the four bilinear taps of every pixel
+        # (flat offsets 0, 1, ww, ww + 1 within its frame): one 16-byte gather per sample.
+        # Channel 0 is the frame itself minus _LEVEL (``_buf``).
+        self._quad = np.zeros((cap, hw, 4), np.float32)
+        self._qc = self._quad.view(np.complex128).reshape(-1)
+        self._buf = self._quad[:, :, 0].reshape(cap, wh, ww)
+        self._store = np.zeros(hw + ww + 1, np.float32)   # the newest frame, zero tail
+        s = self._store
+        self._store_taps = [s[o:o + hw].reshape(wh, ww) for o in (0, 1, ww, ww + 1)]
         self._anchor_flat = (g.anchors[:, 1] * ww + g.anchors[:, 0]).astype(np.int32)
-        self._flat = self._buf.reshape(-1)
         self._stamps = np.zeros(cap)
         self._egoi = np.zeros((cap, 2), np.int64)
         mw, mh = ww, wh
@@ -636,12 +685,12 @@ class DirectionalDetector:
 
     def _grow(self) -> None:
         order = self._order()
-        buf, stamps, egoi = self._buf[order], self._stamps[order], self._egoi[order]
+        quad, stamps, egoi = self._quad[order], self._stamps[order], self._egoi[order]
         mbuf, megoi = self._mbuf[order], self._megoi[order]
         ema, ema_egoi = self._map_ema, self._map_egoi
         n = len(order)
         self._alloc(self._cap * 2)
-        self._buf[:n], self._stamps[:n], self._egoi[:n] = buf, stamps, egoi
+        self._quad[:n], self._stamps[:n], self._egoi[:n] = quad, stamps, egoi
         self._mbuf[:n], self._megoi[:n] = mbuf, megoi
         self._map_ema, self._map_egoi = ema, ema_egoi
         self._count, self._head = n, n - 1
@@ -722,7 +771,10 @@ class DirectionalDetector:
         slot = (self._head + 1) % self._cap
         fl = np.floor(self._ego)
         fx, fy = self._ego - fl
-        _shift_sub(blur, fx, fy, self._buf[slot])
+        _shift_sub(blur, fx, fy, self._store_taps[0], -_LEVEL)
+        qv = self._quad[slot].reshape(wh, ww, 4)
+        if cv2.merge(self._store_taps, dst=qv).ctypes.data != qv.ctypes.data:
+            raise RuntimeError("cv2.merge did not write in place")
         if cfg.scoring == "map":
             small = red
             for _ in range(cfg.map_scale - 1):
@@ -785,32 +837,30 @@ class DirectionalDetector:
         ta = tic()
         g0 = stamp - span
         i0 = max(0, int(np.searchsorted(t_all, g0 + 1e-9 * dt, side="right")) - 1)
-        grid = stamp - (m - 1 - np.arange(m)) * dt
-        interp = _interp_matrix(t_all[i0:], grid)
-        used = np.flatnonzero(np.abs(interp).sum(axis=0) > 1e-12)      # frames the grid uses
-        interp = interp[:, used]
-        sl = order[i0:][used]
-        tw = t_all[i0:][used]
-        n = len(tw)
-        gap = float(np.max(np.diff(t_all[i0:]))) if len(t_all) - i0 > 1 else 0.0
-        spec, freqs = _dft_matrix(m, dt, cfg.decay_s)
-        lmat = (interp.T @ spec).astype(np.float32)                     # (N, 2F)
+        t_win = t_all[i0:]
+        tm = self._timing_tables(t_win, stamp, m, dt)
+        sl = order[i0:][tm.used]
+        n = len(sl)
+        gap = float(np.max(np.diff(t_win))) if len(t_win) > 1 else 0.0
+        freqs = np.arange(1, m // 2 + 1) / (m * dt)
+        lmat = tm.lmat                                                    # (N, 2F)
         nb = len(freqs)
 
         # Sample positions: anchor + per-direction trajectory offset + per-frame ego offset,
-        # clipped to the image (= replicated border).
-        s = np.clip((stamp - tw) / cfg.window_s, 0.0, _S_MAX)
-        pos = g.end_off[:, None, :] - g.disp[:, None, :] * s[None, :, None]   # (D, N, 2)
-        r = np.floor(pos).astype(np.int64)
-        frac_dn = (pos - r).astype(np.float32)        # the same for every anchor: bilinear
+        # clipped to the image (= replicated border); all K x N bilinear samples are one
+        # gather of 4-tap rows, and bilinear weights + resampling + weighting + DFT one
+        # (4N x 2F) matrix per direction.
         de = np.clip(self._egoi[sl] - self._egoi[self._head], -g.ego_lim, g.ego_lim)
-        idx = self._indices(r, de, sl)                                   # (A, D, N)
-        self._last_r, self._last_frac = r, frac_dn
-        valid = self._in_view(r, de)                                     # (K,)
-        sig = self._bilinear(idx, frac_dn).reshape(-1, n)                # (K, N)
+        rel, valid = self._offset_tables(tm, de)                         # (D, A, N), (K,)
+        idx = rel + (sl * (g.work_size[0] * g.work_size[1]))[None, None, :]
+        self._last_r, self._last_frac = tm.r, tm.frac
+        taps = np.take(self._qc, idx).view(np.float32).reshape(g.num_dirs, len(g.anchors), 4 * n)
         tb = tic()
-        x = cv2.gemm(sig, lmat, 1.0, None, 0.0)                          # (K, 2F)
-        amp = np.sqrt(x[:, :nb] ** 2 + x[:, nb:] ** 2)
+        xd = np.matmul(taps, tm.wmat)                                    # (D, A, 2F)
+        x = np.ascontiguousarray(xd.transpose(1, 0, 2)).reshape(-1, 2 * nb)   # (K, 2F)
+        amp = x[:, :nb] ** 2
+        amp += x[:, nb:] ** 2
+        np.sqrt(amp, out=amp)
         tc = tic()
 
         status = self._resolvable(rate, m, dt, freqs)
@@ -825,10 +875,9 @@ class DirectionalDetector:
         self.last_status = status
 
         # Geometry in source px (newest-image coordinates).
-        k = g.num_ops
-        end_w = (g.anchors[:, None, :] + g.end_off[None]).reshape(k, 2) + np.asarray(frac)
-        disp_k = np.tile(g.disp, (len(g.anchors), 1))
-        start_w = end_w - disp_k * float(np.clip((stamp - grid[0]) / cfg.window_s, 0, 1))
+        gt = self._geo_tables()
+        end_w = gt["end"] + np.asarray(frac)
+        start_w = end_w - gt["disp"] * float(np.clip(span / cfg.window_s, 0, 1))
         end_s = self._to_src(end_w)
         centre_s = end_s.copy()
         for k_op, (mx, my) in self._map_centres.items():   # map detections: the map peak
@@ -838,21 +887,93 @@ class DirectionalDetector:
         return SpectraResult(
             stamp=stamp, image_size=g.src_size, freqs=freqs.astype(np.float32),
             start=self._to_src(start_w), end=end_s, centre=centre_s,
-            direction=np.tile(np.arange(g.num_dirs, dtype=np.int32), len(g.anchors)),
-            velocity=np.tile(g.unit, (len(g.anchors), 1)).astype(np.float32),
-            amplitude=amp.astype(np.float32, copy=False),
+            direction=gt["direction"].copy(), velocity=gt["velocity"].copy(),
+            amplitude=amp,
             band_energy=sc["band_energy"], ratio=sc["ratio"], similarity=sc["similarity"],
             kick_hz=sc["kick_hz"], score=sc["score"], candidates=sc["candidates"],
             frame_rate=float(rate), status=status)
 
-    def _bilinear(self, idx: np.ndarray, frac: np.ndarray) -> np.ndarray:
-        """Samples at ``idx`` + the sub-pixel offset ``frac`` (D, N, 2), bilinear."""
-        ww = self._geo.work_size[0]
-        fx, fy = frac[..., 0][None], frac[..., 1][None]
-        flat = self._flat
-        top = np.take(flat, idx) * (1 - fx) + np.take(flat, idx + 1) * fx
-        bot = np.take(flat, idx + ww) * (1 - fx) + np.take(flat, idx + ww + 1) * fx
-        return top * (1 - fy) + bot * fy
+    def _geo_tables(self) -> dict:
+        """Per-geometry result tables (K x 2 end positions, displacements, direction and
+        velocity of every operator)."""
+        g = self._geo
+        c = getattr(self, "_gcache", None)
+        if c is not None and c["geo"] is g:
+            return c
+        k = g.num_ops
+        c = {"geo": g,
+             "end": (g.anchors[:, None, :] + g.end_off[None]).reshape(k, 2).astype(np.float64),
+             "disp": np.tile(g.disp, (len(g.anchors), 1)),
+             "direction": np.tile(np.arange(g.num_dirs, dtype=np.int32), len(g.anchors)),
+             "velocity": np.tile(g.unit, (len(g.anchors), 1)).astype(np.float32)}
+        self._gcache = c
+        return c
+
+    def _timing_tables(self, t_win: np.ndarray, stamp: float, m: int, dt: float):
+        """What depends only on the window's stamps relative to the newest one and on the
+        grid (M, dt): the frames the grid uses, the (N x 2F) resampling + weighting + DFT
+        matrix, the trajectory offsets and their bilinear weights folded into it. Cached
+        while the pattern repeats (a steady frame rate), compared within the stamps' own
+        float resolution (1 ns, or a few ulps of the stamp if coarser)."""
+        cfg, g = self.cfg, self._geo
+        rel = stamp - t_win
+        tol = 1e-9 + 4.0 * math.ulp(abs(stamp))
+        c = self._tcache
+        hit = (c is not None and c.m == m and len(c.rel) == len(rel) and abs(c.dt - dt) <= tol
+               and float(np.max(np.abs(c.rel - rel))) <= tol)
+        if hit:
+            used = c.used
+        else:
+            grid = stamp - (m - 1 - np.arange(m)) * dt
+            interp = _interp_matrix(t_win, grid)
+            used = np.flatnonzero(np.abs(interp).sum(axis=0) > 1e-12)  # frames the grid uses
+        tw = t_win[used]
+        # The sample positions, always from this frame's stamps: a trajectory offset within
+        # rounding of a whole pixel must take the same floor as without the cache (the
+        # clipped positions of off-image operators depend on it).
+        s = np.clip((stamp - tw) / cfg.window_s, 0.0, _S_MAX)
+        pos = g.end_off[:, None, :] - g.disp[:, None, :] * s[None, :, None]   # (D, N, 2)
+        r = np.floor(pos).astype(np.int64)
+        if hit and np.array_equal(r, c.r):
+            return c
+        if hit:
+            grid = stamp - (m - 1 - np.arange(m)) * dt
+            interp = _interp_matrix(t_win, grid)
+        interp = interp[:, used]
+        n = len(tw)
+        frac_dn = (pos - r).astype(np.float32)        # the same for every anchor: bilinear
+        spec, _ = _dft_matrix(m, dt, cfg.decay_s)
+        l64 = interp.T @ spec                                            # (N, 2F)
+        fx = frac_dn[..., 0].astype(np.float64)
+        fy = frac_dn[..., 1].astype(np.float64)
+        w4 = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=-1)
+        nd = g.num_dirs
+        wmat = (w4[:, :, :, None] * l64[None, :, None, :]).reshape(nd, 4 * n, -1)
+        ww = g.work_size[0]
+        off = r[..., 1] * ww + r[..., 0]                                 # (D, N)
+        rel0 = (self._anchor_flat.astype(np.intp)[None, :, None] + off[:, None, :])
+        self._dcache = None
+        self._tcache = _Timing(m=m, dt=dt, rel=rel, used=used, lmat=l64.astype(np.float32),
+                               r=r, frac=frac_dn, wmat=wmat.astype(np.float32),
+                               rel0=rel0.astype(np.intp))
+        return self._tcache
+
+    def _offset_tables(self, tm, de: np.ndarray):
+        """Flat in-frame sample offsets (D, A, N) and the in-view flags (K,) for the
+        per-frame ego offsets ``de`` (N, 2): cached while they repeat (a still camera)."""
+        key = de.tobytes()
+        c = self._dcache
+        if c is not None and c[0] is tm and c[1] == key:
+            return c[2], c[3]
+        g = self._geo
+        ww, wh = g.work_size
+        rel = tm.rel0 + (de[:, 1] * ww + de[:, 0])[None, None, :]
+        # keep the 2x2 bilinear taps inside the frame (a position off the image reads a
+        # wrong pixel of that frame, which only operators that _in_view rejects do)
+        np.clip(rel, 0, ww * wh - ww - 2, out=rel)
+        valid = self._in_view(tm.r, de)
+        self._dcache = (tm, key, rel, valid)
+        return rel, valid
 
     def _in_view(self, r: np.ndarray, de: np.ndarray) -> np.ndarray:
         """(K,) True where every sample of the operator saw its scene point inside the
@@ -1089,52 +1210,43 @@ class DirectionalDetector:
         cfg = self.cfg
         sl, lmat = self._map_in
         mw, mh = self._msize
-        n = len(sl)
-        hw = mw * mh
         head = self._head
         lim = max(1, int(math.ceil(self._geo.ego_lim / 2 ** (cfg.map_scale - 1))))
-        de = np.clip(self._megoi[sl] - self._megoi[head], -lim, lim)          # (N, 2)
-        xs = np.clip(np.arange(mw)[None, :] + de[:, 0:1], 0, mw - 1)          # (N, mw)
-        ys = np.clip(np.arange(mh)[None, :] + de[:, 1:2], 0, mh - 1)          # (N, mh)
-        flat = (sl[:, None, None].astype(np.int64) * hw + ys[:, :, None] * mw
-                + xs[:, None, :])
-        stack = np.take(self._mbuf.reshape(-1), flat.reshape(n, hw))          # (N, P)
+        de = np.minimum(np.maximum(self._megoi[sl] - self._megoi[head], -lim), lim)  # (N, 2)
+        # the frames, each shifted by its whole-pixel ego offset (replicated border)
+        stack = self._mbuf.reshape(self._cap, mh * mw)[sl]                   # (N, P)
+        for i in np.flatnonzero(de.any(axis=1)):
+            _shift_int(self._mbuf[sl[i]], int(de[i, 0]), int(de[i, 1]),
+                       stack[i].reshape(mh, mw))
         xf = cv2.gemm(lmat, stack, 1.0, None, 0.0, flags=cv2.GEMM_1_T)       # (2F, P)
         nb = lmat.shape[1] // 2
-        a2 = xf[:nb] ** 2 + xf[nb:] ** 2                                      # (F, P)
-        kick_bins = np.unique(np.concatenate([b for _, b, _ in masks["bands"]]))
-        low_bins = np.flatnonzero(np.arange(nb) < kick_bins.min())
+        np.multiply(xf, xf, out=xf)
+        a2 = xf[:nb]
+        a2 += xf[nb:]                                                         # (F, P)
+        kb = self._kick_bins(masks, nb)
         # per-pixel energies (kick bins, below the band, all), pooled (pooling is linear)
-        sums = np.empty((mh, mw, 3), np.float32)
-        sums[:, :, 0] = a2[kick_bins].sum(axis=0).reshape(mh, mw)
-        sums[:, :, 1] = (a2[low_bins].sum(axis=0).reshape(mh, mw) if len(low_bins)
-                         else 0.0)
-        sums[:, :, 2] = a2.sum(axis=0).reshape(mh, mw)
+        e_kick = a2[kb["kick"]].sum(axis=0).reshape(mh, mw)
+        k0 = kb["first"]
+        e_low = (a2[:k0].sum(axis=0).reshape(mh, mw) if k0
+                 else np.zeros((mh, mw), np.float32))
+        e_all = a2.sum(axis=0).reshape(mh, mw)
+        sums = cv2.merge([e_kick, e_low, e_all])
         sig = cfg.map_pool
         ks = 2 * int(math.ceil(3 * sig)) + 1
         pooled = cv2.GaussianBlur(sums, (ks, ks), sig, borderType=cv2.BORDER_REFLECT)
-        eb, el, ea = pooled[:, :, 0], pooled[:, :, 1], pooled[:, :, 2]
-        # pixels that saw their scene point inside the frame for the whole window
-        ok = np.ones((mh, mw), bool)
-        ok[:, :max(0, -int(de[:, 0].min()))] = False
-        ok[:, mw - max(0, int(de[:, 0].max())):] = False
-        ok[:max(0, -int(de[:, 1].min())), :] = False
-        ok[mh - max(0, int(de[:, 1].max())):, :] = False
-        bm = _MAP_BORDER            # the image border: replicated pixels, entering content
-        ok[:bm, :] = False
-        ok[mh - bm:, :] = False
-        ok[:, :bm] = False
-        ok[:, mw - bm:] = False
+        eb, el, ea = cv2.split(pooled)
+        ok, off = self._map_view(de)
         floor = np.float32(cfg.min_amplitude ** 2)
         bg = float(np.median(eb[ok])) if ok.any() else float(np.median(eb))
-        frac = eb / (ea + floor)
+        ea_f = ea + floor
+        frac = eb / ea_f
         contrast = eb / (bg + floor)
         raw = frac * np.sqrt(contrast)
-        if len(low_bins) and cfg.map_max_low < 1.0:
-            low = el / (ea + floor)
+        if k0 and cfg.map_max_low < 1.0:
+            low = el / ea_f
             lim_low = max(cfg.map_max_low, 1e-6)
-            raw = raw * np.clip(2.0 * (lim_low - low) / lim_low, 0.0, 1.0)
-        raw = np.where(ok, raw, 0.0).astype(np.float32)
+            raw *= np.minimum(np.maximum(2.0 * (lim_low - low) / lim_low, 0.0), 1.0)
+        raw[off] = 0.0
         self._map_metrics = {"map_band": eb, "map_low": el, "map_all": ea, "map_raw": raw}
         # smoothing in scene-fixed coordinates
         ema = self._map_ema
@@ -1143,10 +1255,9 @@ class DirectionalDetector:
         if ema is None or not resolvable or cfg.map_tau_s <= 0 or dtf <= 0:
             out = raw
         else:
-            d = np.clip(self._map_egoi - egoi, -lim, lim)     # old(p + egoi_old - egoi_new)
-            px = np.clip(np.arange(mw) - d[0], 0, mw - 1)
-            py = np.clip(np.arange(mh) - d[1], 0, mh - 1)
-            prev = ema[py[:, None], px[None, :]]
+            # old(p + egoi_old - egoi_new)
+            d = np.minimum(np.maximum(self._map_egoi - egoi, -lim), lim)
+            prev = _shift_int(ema, -int(d[0]), -int(d[1])) if d.any() else ema
             a = np.float32(1.0 - math.exp(-dtf / cfg.map_tau_s))
             out = prev + a * (raw - prev)
         if self._map_egoi is not None:
@@ -1154,6 +1265,43 @@ class DirectionalDetector:
             self._map_prev = [(px - dx, py - dy) for px, py in self._map_prev]
         self._map_ema, self._map_egoi = out, egoi
         return out
+
+    def _kick_bins(self, masks: dict, nb: int) -> dict:
+        """The kick bins (band and harmonic: a slice when contiguous) and the first of them
+        (the bins below it are the low ones), cached per band layout."""
+        c = getattr(self, "_kb_cache", None)
+        if c is not None and c[0] is masks and c[1] == nb:
+            return c[2]
+        kick = np.unique(np.concatenate([b for _, b, _ in masks["bands"]]))
+        if len(kick) and kick[-1] - kick[0] + 1 == len(kick):
+            kick = slice(int(kick[0]), int(kick[-1]) + 1)
+        first = int(kick.start if isinstance(kick, slice) else kick.min())
+        out = {"kick": kick, "first": first}
+        self._kb_cache = (masks, nb, out)
+        return out
+
+    def _map_view(self, de: np.ndarray):
+        """(ok, ~ok) masks of the map pixels that saw their scene point inside the frame for
+        the whole window (and not at the image border), for the ego offsets ``de`` (N, 2);
+        cached per offset extent."""
+        mw, mh = self._msize
+        key = (int(de[:, 0].min()), int(de[:, 0].max()), int(de[:, 1].min()),
+               int(de[:, 1].max()), mw, mh)
+        c = self._mcache
+        if c is not None and c[0] == key:
+            return c[1], c[2]
+        ok = np.ones((mh, mw), bool)
+        ok[:, :max(0, -key[0])] = False
+        ok[:, mw - max(0, key[1]):] = False
+        ok[:max(0, -key[2]), :] = False
+        ok[mh - max(0, key[3]):, :] = False
+        bm = _MAP_BORDER            # the image border: replicated pixels, entering content
+        ok[:bm, :] = False
+        ok[mh - bm:, :] = False
+        ok[:, :bm] = False
+        ok[:, mw - bm:] = False
+        self._mcache = (key, ok, ~ok)
+        return ok, ~ok
 
     def _map_to_src(self, mx: float, my: float) -> tuple[float, float]:
         f = 2 ** (self.cfg.map_scale - 1)
@@ -1262,12 +1410,10 @@ class DirectionalDetector:
         newest = np.full(n, self._head)
         static_idx = self._indices(self._last_r, zero, newest).reshape(-1, n)[cand]
         fr = self._last_frac[cand % self._geo.num_dirs]                    # (C, N, 2)
-        ww = self._geo.work_size[0]
         fx, fy = fr[..., 0], fr[..., 1]
-        f = self._flat
-        stat = ((np.take(f, static_idx) * (1 - fx) + np.take(f, static_idx + 1) * fx) * (1 - fy)
-                + (np.take(f, static_idx + ww) * (1 - fx)
-                   + np.take(f, static_idx + ww + 1) * fx) * fy)
+        v = np.take(self._qc, static_idx).view(np.float32).reshape(static_idx.shape + (4,))
+        stat = ((v[..., 0] * (1 - fx) + v[..., 1] * fx) * (1 - fy)
+                + (v[..., 2] * (1 - fx) + v[..., 3] * fx) * fy)
         xs = stat @ lmat
         nb = lmat.shape[1] // 2
         rows = np.arange(len(cand))
