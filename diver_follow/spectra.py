@@ -462,6 +462,19 @@ def bhattacharyya(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.clip(np.where(ps > 0, bc, 0.0), 0.0, 1.0).astype(np.float32)
 
 
+def _bhattacharyya_t(pt: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``bhattacharyya`` of the columns of ``pt`` (F, K) with ``q`` (F,), as (K,)."""
+    p = np.maximum(pt, np.float32(0.0))
+    q = np.maximum(np.asarray(q, np.float64), 0.0)
+    qs = float(q.sum())
+    if qs <= 0:
+        return np.zeros(p.shape[1], np.float32)
+    num = np.sqrt(q / qs).astype(np.float32) @ np.sqrt(p)
+    ps = p.sum(axis=0)
+    bc = num / np.sqrt(np.maximum(ps, 1e-30))
+    return np.minimum(np.maximum(np.where(ps > 0, bc, 0.0), 0.0), 1.0).astype(np.float32)
+
+
 def _dft_matrix(m: int, dt: float, decay_s: float) -> tuple[np.ndarray, np.ndarray]:
     """(M x 2F) weighting + demeaning + real DFT on the uniform grid, and the bin freqs."""
     nb = m // 2
@@ -534,9 +547,28 @@ def _shift_int(src: np.ndarray, dx: int, dy: int, dst: np.ndarray | None = None)
     right, bottom = w - left - (x1 - x0), h - top - (y1 - y0)
     out = cv2.copyMakeBorder(src[y0:y1, x0:x1], top, bottom, left, right,
                              cv2.BORDER_REPLICATE, dst=dst)
-    if dst is not None and out.ctypes.data != dst.ctypes.data:
+    if dst is not None and out is not dst:     # (OpenCV writes into a matching dst)
         dst[...] = out
     return out
+
+
+def _median(v: np.ndarray) -> float:
+    """``float(np.median(v))`` of a 1-D float array (the same partition and mean), without
+    np.median's per-call overhead."""
+    n = v.size
+    h = n // 2
+    part = np.partition(v, [h - 1, h, -1] if n % 2 == 0 else [h, -1])
+    if np.isnan(part[-1]):
+        return float("nan")
+    return float(part[h - 1:h + 1].mean() if n % 2 == 0 else part[h:h + 1].mean())
+
+
+def _as_slice(ix: np.ndarray):
+    """A run of consecutive indices as a slice (a view when indexing), else the indices."""
+    ix = np.asarray(ix)
+    if len(ix) and int(ix[-1]) - int(ix[0]) + 1 == len(ix) and np.all(np.diff(ix) == 1):
+        return slice(int(ix[0]), int(ix[-1]) + 1)
+    return ix
 
 
 # Frames are gain-normalised to a mean of 100; the operators' ring buffer stores them minus
@@ -773,8 +805,9 @@ class DirectionalDetector:
         fx, fy = self._ego - fl
         _shift_sub(blur, fx, fy, self._store_taps[0], -_LEVEL)
         qv = self._quad[slot].reshape(wh, ww, 4)
-        if cv2.merge(self._store_taps, dst=qv).ctypes.data != qv.ctypes.data:
-            raise RuntimeError("cv2.merge did not write in place")
+        out = cv2.merge(self._store_taps, dst=qv)
+        if out is not qv:                          # (OpenCV writes into a matching dst)
+            qv[...] = out
         if cfg.scoring == "map":
             small = red
             for _ in range(cfg.map_scale - 1):
@@ -810,8 +843,9 @@ class DirectionalDetector:
         """(rate, M, grid dt, q) from the buffered stamps: the uniform grid runs at the
         measured rate divided by q, the largest integer keeping it >= analysis_rate_hz;
         M (grid samples per window) with hysteresis."""
-        iv = np.diff(t[-min(len(t), 64):])
-        dt = float(np.median(iv))
+        iv = sorted((t[1:] - t[:-1])[-63:].tolist())              # the last <= 64 stamps
+        h = len(iv) // 2
+        dt = iv[h] if len(iv) % 2 else (iv[h - 1] + iv[h]) / 2.0     # their median
         rate = 1.0 / dt
         q = max(1, int(rate / self.cfg.analysis_rate_hz + 0.05))
         if q != self._q:
@@ -857,10 +891,13 @@ class DirectionalDetector:
         taps = np.take(self._qc, idx).view(np.float32).reshape(g.num_dirs, len(g.anchors), 4 * n)
         tb = tic()
         xd = np.matmul(taps, tm.wmat)                                    # (D, A, 2F)
-        x = np.ascontiguousarray(xd.transpose(1, 0, 2)).reshape(-1, 2 * nb)   # (K, 2F)
-        amp = x[:, :nb] ** 2
-        amp += x[:, nb:] ** 2
-        np.sqrt(amp, out=amp)
+        # bins x operators (k = anchor * D + direction): the per-bin steps of the scoring
+        # run along contiguous rows
+        xt = np.ascontiguousarray(xd.transpose(2, 1, 0)).reshape(2 * nb, -1)  # (2F, K)
+        a2t = xt[:nb] ** 2
+        a2t += xt[nb:] ** 2                                              # (F, K) energies
+        ampt = np.sqrt(a2t)
+        amp = np.ascontiguousarray(ampt.T)                               # (K, F)
         tc = tic()
 
         status = self._resolvable(rate, m, dt, freqs)
@@ -869,7 +906,8 @@ class DirectionalDetector:
             if gap > max_gap:
                 status = f"frame gap of {gap:.2f} s in the window (limit {max_gap:.2f} s)"
         self._map_in = (sl, lmat) if cfg.scoring == "map" else None
-        sc = self._score(amp, x, freqs, dt, m, status == STATUS_OK, idx, lmat, sl, valid)
+        self._spec_t = (ampt, a2t)
+        sc = self._score(amp, xt.T, freqs, dt, m, status == STATUS_OK, idx, lmat, sl, valid)
         if status == STATUS_OK and len(sc["candidates"]) == 0:
             status = STATUS_NO_CANDIDATE
         self.last_status = status
@@ -1009,10 +1047,7 @@ class DirectionalDetector:
         g = self._geo
         sx = g.src_size[0] / g.work_size[0]
         sy = g.src_size[1] / g.work_size[1]
-        out = np.empty(p_work.shape, np.float32)
-        out[:, 0] = (p_work[:, 0] + 0.5) * sx - 0.5
-        out[:, 1] = (p_work[:, 1] + 0.5) * sy - 0.5
-        return out
+        return ((p_work + 0.5) * np.array([sx, sy]) - 0.5).astype(np.float32)
 
     def _resolvable(self, rate: float, m: int, dt: float, freqs: np.ndarray) -> str:
         cfg = self.cfg
@@ -1023,7 +1058,7 @@ class DirectionalDetector:
         if m < 4:
             return (f"unresolvable: only {m} frames in the {cfg.window_s:g} s window at "
                     f"{rate:.1f} fps")
-        nband = int(self._band_masks(freqs, 1)[0].sum())
+        nband = self._masks_for(freqs)["nband"]
         if nband < cfg.min_band_bins:
             return (f"unresolvable: {m} frames at {rate:.1f} fps give {1 / (m * dt):.2f} Hz "
                     f"bins, {nband} in the {cfg.band_lo_hz:g}-{cfg.band_hi_hz:g} Hz band "
@@ -1063,7 +1098,12 @@ class DirectionalDetector:
                 bands.append((h, np.flatnonzero(band), np.flatnonzero(near)))
         above = (np.flatnonzero(freqs > freqs[top].max() + 1e-9) if top.any()
                  else np.zeros(0, np.int64))
-        out = {"bands": bands, "above": above}
+        # the same as slices where the bins are a run (views instead of gathers)
+        out = {"bands": bands, "above": above,
+               "bands_s": [(h, _as_slice(b), _as_slice(n), len(n)) for h, b, n in bands],
+               "above_s": _as_slice(above),
+               "nband": int(self._band_masks(freqs, 1)[0].sum()),
+               "sim": _as_slice(np.flatnonzero(freqs <= self.cfg.similarity_max_hz + 1e-9))}
         self._mask_cache = (key, out)
         return out
 
@@ -1094,49 +1134,49 @@ class DirectionalDetector:
         k, nb = amp.shape
         eps = np.float32(1e-6)
         masks = self._masks_for(freqs)
-        peak = np.zeros(k, np.float32)
-        prom = np.zeros(k, np.float32)
-        pk = np.zeros(k, np.int64)
-        hsel = np.ones(k, np.float32)
+        ampt, a2t = self._spec_t                       # (F, K): amplitudes, energies
         band_e = np.zeros(k, np.float32)
-        for h, bi, near in masks["bands"]:
-            # peak over the band's few bins, column by column (fast for F_band ~ 3)
-            p_h = amp[:, bi[0]].copy()
-            j_h = np.full(k, bi[0], np.int64)
-            band_e += p_h * p_h
-            for c in bi[1:]:
-                col = amp[:, c]
-                band_e += col * col
+        peak = prom = pk = hsel = None
+        for h, bi, near, n_near in masks["bands_s"]:
+            # in-band peak over the band's few bins, bin by bin (the first of equal ones)
+            cols = range(bi.start, bi.stop) if isinstance(bi, slice) else [int(c) for c in bi]
+            p_h = ampt[cols[0]]
+            j_h = np.full(k, cols[0], np.int64)
+            for c in cols[1:]:
+                col = ampt[c]
                 better = col > p_h
                 p_h = np.where(better, col, p_h)
-                j_h[better] = c
-            n_h = amp[:, near].max(axis=1) if len(near) else np.zeros(k, np.float32)
+                np.putmask(j_h, better, c)
+            band_e += a2t[bi].sum(axis=0)
+            n_h = ampt[near].max(axis=0) if n_near else np.zeros(k, np.float32)
             prom_h = p_h / (n_h + eps)
+            if peak is None:
+                peak, prom, pk, hsel = p_h, prom_h, j_h, np.ones(k, np.float32)
+                continue
             # the band whose peak stands out more (the fundamental wins ties)
-            take = (prom_h * p_h > prom * peak) if h > 1 else np.ones(k, bool)
+            take = prom_h * p_h > prom * peak
             peak = np.where(take, p_h, peak)
             prom = np.where(take, prom_h, prom)
             pk = np.where(take, j_h, pk)
             hsel = np.where(take, np.float32(h), hsel)
+        if peak is None:
+            peak, prom = np.zeros(k, np.float32), np.zeros(k, np.float32)
+            pk, hsel = np.zeros(k, np.int64), np.ones(k, np.float32)
         # parabolic refinement of the peak frequency from its two neighbour bins
+        flat_amp = ampt.reshape(-1)
         rows = np.arange(k)
-        am = amp[rows, np.maximum(pk - 1, 0)]
-        ap = amp[rows, np.minimum(pk + 1, nb - 1)]
+        am = flat_amp[np.maximum(pk - 1, 0) * k + rows]
+        ap = flat_amp[np.minimum(pk + 1, nb - 1) * k + rows]
         den = am - 2 * peak + ap
         safe = np.abs(den) > 1e-12
         off = np.where(safe, 0.5 * (am - ap) / np.where(safe, den, 1.0), 0.0)
-        off = np.where((pk > 0) & (pk < nb - 1), np.clip(off, -0.5, 0.5), 0.0)
+        off = np.where((pk > 0) & (pk < nb - 1), np.minimum(np.maximum(off, -0.5), 0.5), 0.0)
         kick = np.where(peak > 0, (freqs[pk] + off * freqs[0]) / hsel, 0.0)
-        above = masks["above"]
-        if len(above):
-            ah = amp[:, above]
-            high_e = np.einsum("kf,kf->k", ah, ah)
-        else:
-            high_e = np.zeros(k, np.float32)
+        high_e = (a2t[masks["above_s"]].sum(axis=0) if len(masks["above"])
+                  else np.zeros(k, np.float32))
         ratio = np.minimum(band_e / (high_e + eps), np.float32(1e6))
-        sim_mask = freqs <= cfg.similarity_max_hz + 1e-9
         ref = self._reference_on(freqs, m, dt)
-        sim = bhattacharyya(amp[:, sim_mask], ref[sim_mask])
+        sim = _bhattacharyya_t(ampt[masks["sim"]], ref[masks["sim"]])
 
         ok_amp = (peak >= cfg.min_amplitude) & valid
         na = len(g.anchors)
@@ -1230,14 +1270,13 @@ class DirectionalDetector:
         e_low = (a2[:k0].sum(axis=0).reshape(mh, mw) if k0
                  else np.zeros((mh, mw), np.float32))
         e_all = a2.sum(axis=0).reshape(mh, mw)
-        sums = cv2.merge([e_kick, e_low, e_all])
         sig = cfg.map_pool
         ks = 2 * int(math.ceil(3 * sig)) + 1
-        pooled = cv2.GaussianBlur(sums, (ks, ks), sig, borderType=cv2.BORDER_REFLECT)
-        eb, el, ea = cv2.split(pooled)
-        ok, off = self._map_view(de)
+        eb, el, ea = (cv2.GaussianBlur(e, (ks, ks), sig, borderType=cv2.BORDER_REFLECT)
+                      for e in (e_kick, e_low, e_all))
+        ok, off, ok_any = self._map_view(de)
         floor = np.float32(cfg.min_amplitude ** 2)
-        bg = float(np.median(eb[ok])) if ok.any() else float(np.median(eb))
+        bg = _median(eb[ok]) if ok_any else _median(eb.reshape(-1))
         ea_f = ea + floor
         frac = eb / ea_f
         contrast = eb / (bg + floor)
@@ -1281,15 +1320,15 @@ class DirectionalDetector:
         return out
 
     def _map_view(self, de: np.ndarray):
-        """(ok, ~ok) masks of the map pixels that saw their scene point inside the frame for
-        the whole window (and not at the image border), for the ego offsets ``de`` (N, 2);
-        cached per offset extent."""
+        """(ok, ~ok, ok.any()): ok = the map pixels that saw their scene point inside the
+        frame for the whole window (and are not at the image border), for the ego offsets
+        ``de`` (N, 2); cached per offset extent."""
         mw, mh = self._msize
         key = (int(de[:, 0].min()), int(de[:, 0].max()), int(de[:, 1].min()),
                int(de[:, 1].max()), mw, mh)
         c = self._mcache
         if c is not None and c[0] == key:
-            return c[1], c[2]
+            return c[1]
         ok = np.ones((mh, mw), bool)
         ok[:, :max(0, -key[0])] = False
         ok[:, mw - max(0, key[1]):] = False
@@ -1300,8 +1339,8 @@ class DirectionalDetector:
         ok[mh - bm:, :] = False
         ok[:, :bm] = False
         ok[:, mw - bm:] = False
-        self._mcache = (key, ok, ~ok)
-        return ok, ~ok
+        self._mcache = (key, (ok, ~ok, bool(ok.any())))
+        return self._mcache[1]
 
     def _map_to_src(self, mx: float, my: float) -> tuple[float, float]:
         f = 2 ** (self.cfg.map_scale - 1)
