@@ -321,6 +321,7 @@ _PAPER_CROSS8 = ("left-to-right", "top-left-to-bottom-right", "top-to-bottom",
                  "top-right-to-bottom-left", "right-to-left", "bottom-right-to-top-left",
                  "bottom-to-top", "bottom-left-to-top-right")
 _MAP_BORDER = 2  # kick-map pixels at each image border that never detect
+_NO_SHIFT = np.iinfo(np.int64).min  # "no shifted copy kept" (see DirectionalDetector._alloc)
 _S_MAX = 1.25  # trajectories are followed back to 1.25 windows (bracketing frames)
 
 
@@ -557,10 +558,12 @@ def _median(v: np.ndarray) -> float:
     np.median's per-call overhead."""
     n = v.size
     h = n // 2
-    part = np.partition(v, [h - 1, h, -1] if n % 2 == 0 else [h, -1])
-    if np.isnan(part[-1]):
+    part = np.partition(v, h)          # part[:h] <= part[h] <= part[h + 1:]; NaNs at the end
+    if np.isnan(part[h:].max()):
         return float("nan")
-    return float(part[h - 1:h + 1].mean() if n % 2 == 0 else part[h:h + 1].mean())
+    if n % 2:
+        return float(part[h:h + 1].mean())
+    return float(np.array([part[:h].max(), part[h]]).mean())
 
 
 def _as_slice(ix: np.ndarray):
@@ -710,6 +713,11 @@ class DirectionalDetector:
         self._msize = (mw, mh)
         self._mbuf = np.zeros((cap, mh, mw), np.float32)
         self._megoi = np.zeros((cap, 2), np.int64)
+        # each map frame shifted by its whole-pixel ego offset relative to the newest frame,
+        # kept with that offset: reused while the offset stays (the newest frame's whole-pixel
+        # offset unchanged)
+        self._mshift = np.zeros((cap, mh, mw), np.float32)
+        self._mshift_de = np.full((cap, 2), _NO_SHIFT, np.int64)
         self._map_ema = None
         self._map_egoi = None
         self._count = 0
@@ -817,6 +825,7 @@ class DirectionalDetector:
             fmx, fmy = em - flm
             _shift_sub(small, fmx, fmy, self._mbuf[slot])
             self._megoi[slot] = flm.astype(np.int64)
+            self._mshift_de[slot] = _NO_SHIFT
         self._head = slot
         self._count = min(self._count + 1, self._cap)
         self._stamps[slot] = stamp
@@ -884,7 +893,8 @@ class DirectionalDetector:
         # clipped to the image (= replicated border); all K x N bilinear samples are one
         # gather of 4-tap rows, and bilinear weights + resampling + weighting + DFT one
         # (4N x 2F) matrix per direction.
-        de = np.clip(self._egoi[sl] - self._egoi[self._head], -g.ego_lim, g.ego_lim)
+        de = np.minimum(np.maximum(self._egoi[sl] - self._egoi[self._head], -g.ego_lim),
+                        g.ego_lim)
         rel, valid = self._offset_tables(tm, de)                         # (D, A, N), (K,)
         idx = rel + (sl * (g.work_size[0] * g.work_size[1]))[None, None, :]
         self._last_r, self._last_frac = tm.r, tm.frac
@@ -915,7 +925,7 @@ class DirectionalDetector:
         # Geometry in source px (newest-image coordinates).
         gt = self._geo_tables()
         end_w = gt["end"] + np.asarray(frac)
-        start_w = end_w - gt["disp"] * float(np.clip(span / cfg.window_s, 0, 1))
+        start_w = end_w - gt["disp"] * min(max(span / cfg.window_s, 0.0), 1.0)
         end_s = self._to_src(end_w)
         centre_s = end_s.copy()
         for k_op, (mx, my) in self._map_centres.items():   # map detections: the map peak
@@ -969,7 +979,7 @@ class DirectionalDetector:
         # The sample positions, always from this frame's stamps: a trajectory offset within
         # rounding of a whole pixel must take the same floor as without the cache (the
         # clipped positions of off-image operators depend on it).
-        s = np.clip((stamp - tw) / cfg.window_s, 0.0, _S_MAX)
+        s = np.minimum(np.maximum((stamp - tw) / cfg.window_s, 0.0), _S_MAX)
         pos = g.end_off[:, None, :] - g.disp[:, None, :] * s[None, :, None]   # (D, N, 2)
         r = np.floor(pos).astype(np.int64)
         if hit and np.array_equal(r, c.r):
@@ -1008,7 +1018,7 @@ class DirectionalDetector:
         rel = tm.rel0 + (de[:, 1] * ww + de[:, 0])[None, None, :]
         # keep the 2x2 bilinear taps inside the frame (a position off the image reads a
         # wrong pixel of that frame, which only operators that _in_view rejects do)
-        np.clip(rel, 0, ww * wh - ww - 2, out=rel)
+        np.minimum(np.maximum(rel, 0, out=rel), ww * wh - ww - 2, out=rel)
         valid = self._in_view(tm.r, de)
         self._dcache = (tm, key, rel, valid)
         return rel, valid
@@ -1254,10 +1264,19 @@ class DirectionalDetector:
         lim = max(1, int(math.ceil(self._geo.ego_lim / 2 ** (cfg.map_scale - 1))))
         de = np.minimum(np.maximum(self._megoi[sl] - self._megoi[head], -lim), lim)  # (N, 2)
         # the frames, each shifted by its whole-pixel ego offset (replicated border)
-        stack = self._mbuf.reshape(self._cap, mh * mw)[sl]                   # (N, P)
-        for i in np.flatnonzero(de.any(axis=1)):
-            _shift_int(self._mbuf[sl[i]], int(de[i, 0]), int(de[i, 1]),
-                       stack[i].reshape(mh, mw))
+        for i in np.flatnonzero((self._mshift_de[sl] != de).any(axis=1)):
+            s, dx, dy = int(sl[i]), int(de[i, 0]), int(de[i, 1])
+            if dx or dy:
+                _shift_int(self._mbuf[s], dx, dy, self._mshift[s])
+            else:
+                self._mshift[s] = self._mbuf[s]
+            self._mshift_de[s] = de[i]
+        rows = self._mshift.reshape(self._cap, mh * mw)
+        s0 = int(sl[0])
+        if int(sl[-1]) - s0 == len(sl) - 1:                  # consecutive slots: a view
+            stack = rows[s0:s0 + len(sl)]
+        else:
+            stack = rows[sl]                                                  # (N, P)
         xf = cv2.gemm(lmat, stack, 1.0, None, 0.0, flags=cv2.GEMM_1_T)       # (2F, P)
         nb = lmat.shape[1] // 2
         np.multiply(xf, xf, out=xf)
