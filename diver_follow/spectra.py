@@ -616,6 +616,7 @@ class DirectionalDetector:
         self._stamps = None
         self._egoi = None
         self._buf = None
+        self._ws = {}           # scratch arrays (see _work)
         self._tcache = None     # per-timing tables (see _timing_tables)
         self._dcache = None     # per ego-offset tables (see _offset_tables)
         self._mcache = None     # kick-map view mask per ego-offset extent
@@ -734,6 +735,14 @@ class DirectionalDetector:
         self._mbuf[:n], self._megoi[:n] = mbuf, megoi
         self._map_ema, self._map_egoi = ema, ema_egoi
         self._count, self._head = n, n - 1
+
+    def _work(self, name: str, shape: tuple, dtype=np.float32) -> np.ndarray:
+        """A scratch array kept between frames (large per-frame temporaries would otherwise
+        be fresh memory every frame: page faults). Never part of a result."""
+        a = self._ws.get(name)
+        if a is None or a.shape != shape or a.dtype != dtype:
+            a = self._ws[name] = np.empty(shape, dtype)
+        return a
 
     def _order(self) -> np.ndarray:
         """Slots oldest -> newest."""
@@ -896,17 +905,24 @@ class DirectionalDetector:
         de = np.minimum(np.maximum(self._egoi[sl] - self._egoi[self._head], -g.ego_lim),
                         g.ego_lim)
         rel, valid = self._offset_tables(tm, de)                         # (D, A, N), (K,)
-        idx = rel + (sl * (g.work_size[0] * g.work_size[1]))[None, None, :]
+        nd, na = g.num_dirs, len(g.anchors)
+        idx = np.add(rel, (sl * (g.work_size[0] * g.work_size[1]))[None, None, :],
+                     out=self._work("idx", rel.shape, rel.dtype))
         self._last_r, self._last_frac = tm.r, tm.frac
-        taps = np.take(self._qc, idx).view(np.float32).reshape(g.num_dirs, len(g.anchors), 4 * n)
+        taps = np.take(self._qc, idx, out=self._work("taps", idx.shape, np.complex128),
+                       mode="clip")                  # (all in range: clip = no buffering)
+        taps = taps.view(np.float32).reshape(nd, na, 4 * n)
         tb = tic()
-        xd = np.matmul(taps, tm.wmat)                                    # (D, A, 2F)
+        xd = np.matmul(taps, tm.wmat, out=self._work("xd", (nd, na, 2 * nb)))   # (D, A, 2F)
         # bins x operators (k = anchor * D + direction): the per-bin steps of the scoring
         # run along contiguous rows
-        xt = np.ascontiguousarray(xd.transpose(2, 1, 0)).reshape(2 * nb, -1)  # (2F, K)
-        a2t = xt[:nb] ** 2
-        a2t += xt[nb:] ** 2                                              # (F, K) energies
-        ampt = np.sqrt(a2t)
+        xt = self._work("xt", (2 * nb, na, nd))
+        np.copyto(xt, xd.transpose(2, 1, 0))
+        xt = xt.reshape(2 * nb, -1)                                      # (2F, K)
+        a2t = np.multiply(xt[:nb], xt[:nb], out=self._work("a2t", (nb, nd * na)))
+        im2 = np.multiply(xt[nb:], xt[nb:], out=self._work("im2", (nb, nd * na)))
+        a2t += im2                                                       # (F, K) energies
+        ampt = np.sqrt(a2t, out=self._work("ampt", a2t.shape))
         amp = np.ascontiguousarray(ampt.T)                               # (K, F)
         tc = tic()
 
@@ -1015,7 +1031,8 @@ class DirectionalDetector:
             return c[2], c[3]
         g = self._geo
         ww, wh = g.work_size
-        rel = tm.rel0 + (de[:, 1] * ww + de[:, 0])[None, None, :]
+        rel = np.add(tm.rel0, (de[:, 1] * ww + de[:, 0])[None, None, :],
+                     out=self._work("rel", tm.rel0.shape, tm.rel0.dtype))
         # keep the 2x2 bilinear taps inside the frame (a position off the image reads a
         # wrong pixel of that frame, which only operators that _in_view rejects do)
         np.minimum(np.maximum(rel, 0, out=rel), ww * wh - ww - 2, out=rel)
@@ -1150,7 +1167,7 @@ class DirectionalDetector:
         for h, bi, near, n_near in masks["bands_s"]:
             # in-band peak over the band's few bins, bin by bin (the first of equal ones)
             cols = range(bi.start, bi.stop) if isinstance(bi, slice) else [int(c) for c in bi]
-            p_h = ampt[cols[0]]
+            p_h = ampt[cols[0]].copy()
             j_h = np.full(k, cols[0], np.int64)
             for c in cols[1:]:
                 col = ampt[c]
@@ -1275,9 +1292,13 @@ class DirectionalDetector:
         s0 = int(sl[0])
         if int(sl[-1]) - s0 == len(sl) - 1:                  # consecutive slots: a view
             stack = rows[s0:s0 + len(sl)]
-        else:
-            stack = rows[sl]                                                  # (N, P)
-        xf = cv2.gemm(lmat, stack, 1.0, None, 0.0, flags=cv2.GEMM_1_T)       # (2F, P)
+        else:                                                                 # (N, P)
+            stack = np.take(rows, sl, axis=0, out=self._work("stack", (len(sl), mh * mw)),
+                            mode="clip")
+        xf = self._work("xf", (lmat.shape[1], mh * mw))
+        out = cv2.gemm(lmat, stack, 1.0, None, 0.0, dst=xf, flags=cv2.GEMM_1_T)  # (2F, P)
+        if out is not xf:                          # (OpenCV writes into a matching dst)
+            xf[...] = out
         nb = lmat.shape[1] // 2
         np.multiply(xf, xf, out=xf)
         a2 = xf[:nb]
