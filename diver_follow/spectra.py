@@ -464,16 +464,17 @@ def bhattacharyya(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def _bhattacharyya_t(pt: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """``bhattacharyya`` of the columns of ``pt`` (F, K) with ``q`` (F,), as (K,)."""
-    p = np.maximum(pt, np.float32(0.0))
+    """``bhattacharyya`` of the columns of ``pt`` (F, K, amplitudes: >= 0) with ``q``
+    (F,), as (K,) float32."""
     q = np.maximum(np.asarray(q, np.float64), 0.0)
     qs = float(q.sum())
     if qs <= 0:
-        return np.zeros(p.shape[1], np.float32)
+        return np.zeros(pt.shape[1], np.float32)
+    p = pt if pt.dtype == np.float32 else pt.astype(np.float32)      # amplitudes: >= 0
     num = np.sqrt(q / qs).astype(np.float32) @ np.sqrt(p)
     ps = p.sum(axis=0)
-    bc = num / np.sqrt(np.maximum(ps, 1e-30))
-    return np.minimum(np.maximum(np.where(ps > 0, bc, 0.0), 0.0), 1.0).astype(np.float32)
+    bc = num / np.sqrt(np.maximum(ps, np.float32(1e-30)))          # >= 0
+    return np.minimum(np.where(ps > 0, bc, np.float32(0.0)), np.float32(1.0))
 
 
 def _dft_matrix(m: int, dt: float, decay_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -965,7 +966,11 @@ class DirectionalDetector:
         if c is not None and c["geo"] is g:
             return c
         k = g.num_ops
-        c = {"geo": g,
+        ny, nx = g.grid_shape
+        ax, ay = g.anchors[:nx, 0], g.anchors[::nx, 1]
+        assert np.array_equal(g.anchors, np.stack(
+            [np.tile(ax, ny), np.repeat(ay, nx)], axis=1)), "anchors must form a grid"
+        c = {"geo": g, "anchor_x": ax, "anchor_y": ay, "rows": np.arange(k),
              "end": (g.anchors[:, None, :] + g.end_off[None]).reshape(k, 2).astype(np.float64),
              "disp": np.tile(g.disp, (len(g.anchors), 1)),
              "direction": np.tile(np.arange(g.num_dirs, dtype=np.int32), len(g.anchors)),
@@ -1048,11 +1053,12 @@ class DirectionalDetector:
         ww, wh = g.work_size
         xs = r[..., 0] + de[None, :, 0]
         ys = r[..., 1] + de[None, :, 1]
-        ax = g.anchors[:, 0][:, None]
-        ay = g.anchors[:, 1][:, None]
-        ok = ((ax + xs.min(axis=1)[None] >= 0) & (ax + xs.max(axis=1)[None] <= ww - 2)
-              & (ay + ys.min(axis=1)[None] >= 0) & (ay + ys.max(axis=1)[None] <= wh - 2))
-        return ok.reshape(-1)
+        gt = self._geo_tables()
+        # per anchor column and row (the anchors are a grid: k = (row * nx + col) * D + d)
+        ax, ay = gt["anchor_x"][:, None], gt["anchor_y"][:, None]
+        okx = (ax + xs.min(axis=1)[None] >= 0) & (ax + xs.max(axis=1)[None] <= ww - 2)
+        oky = (ay + ys.min(axis=1)[None] >= 0) & (ay + ys.max(axis=1)[None] <= wh - 2)
+        return (oky[:, None, :] & okx[None, :, :]).reshape(-1)
 
     def _indices(self, r: np.ndarray, de: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """Flat buffer indices (A, D, N) for trajectory offsets ``r`` (D, N, 2), per-frame
@@ -1165,15 +1171,15 @@ class DirectionalDetector:
         band_e = np.zeros(k, np.float32)
         peak = prom = pk = hsel = None
         for h, bi, near, n_near in masks["bands_s"]:
-            # in-band peak over the band's few bins, bin by bin (the first of equal ones)
-            cols = range(bi.start, bi.stop) if isinstance(bi, slice) else [int(c) for c in bi]
-            p_h = ampt[cols[0]].copy()
-            j_h = np.full(k, cols[0], np.int64)
-            for c in cols[1:]:
-                col = ampt[c]
-                better = col > p_h
-                p_h = np.where(better, col, p_h)
-                np.putmask(j_h, better, c)
+            # in-band peak and its bin (the first of equal ones: the largest descending rank
+            # among the bins holding the peak)
+            sub = ampt[bi]
+            nr = len(sub)
+            p_h = sub.max(axis=0)
+            rank = np.arange(nr, 0, -1, dtype=np.int16 if nr < 30000 else np.int32)
+            first = nr - (np.equal(sub, p_h) * rank[:, None]).max(axis=0)
+            first = np.minimum(first, nr - 1).astype(np.int64)      # (all-NaN: the last)
+            j_h = first + bi.start if isinstance(bi, slice) else bi[first]
             band_e += a2t[bi].sum(axis=0)
             n_h = ampt[near].max(axis=0) if n_near else np.zeros(k, np.float32)
             prom_h = p_h / (n_h + eps)
@@ -1190,13 +1196,14 @@ class DirectionalDetector:
             peak, prom = np.zeros(k, np.float32), np.zeros(k, np.float32)
             pk, hsel = np.zeros(k, np.int64), np.ones(k, np.float32)
         # parabolic refinement of the peak frequency from its two neighbour bins
+        # (at the first and last bin the neighbour read is clipped and the offset unused)
+        at = pk * k + self._geo_tables()["rows"]
         flat_amp = ampt.reshape(-1)
-        rows = np.arange(k)
-        am = flat_amp[np.maximum(pk - 1, 0) * k + rows]
-        ap = flat_amp[np.minimum(pk + 1, nb - 1) * k + rows]
+        am = np.take(flat_amp, at - k, mode="clip")
+        ap = np.take(flat_amp, at + k, mode="clip")
         den = am - 2 * peak + ap
-        safe = np.abs(den) > 1e-12
-        off = np.where(safe, 0.5 * (am - ap) / np.where(safe, den, 1.0), 0.0)
+        off = np.zeros(k, np.float32)
+        np.divide(0.5 * (am - ap), den, out=off, where=np.abs(den) > 1e-12)
         off = np.where((pk > 0) & (pk < nb - 1), np.minimum(np.maximum(off, -0.5), 0.5), 0.0)
         kick = np.where(peak > 0, (freqs[pk] + off * freqs[0]) / hsel, 0.0)
         high_e = (a2t[masks["above_s"]].sum(axis=0) if len(masks["above"])
