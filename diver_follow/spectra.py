@@ -594,6 +594,8 @@ class _Timing:
     frac: np.ndarray         # (D, N, 2) float32 sub-pixel parts
     wmat: np.ndarray         # (D, 4N, 2F) float32 bilinear taps x lmat
     rel0: np.ndarray         # (D, A, N) flat anchor + trajectory offsets (no ego, unclipped)
+    margin: float            # smallest distance of a moving sample position from a whole px
+    s_margin: float          # smallest distance (s) of a moving sample's s from its clip bounds
 
 
 class DirectionalDetector:
@@ -991,6 +993,11 @@ class DirectionalDetector:
         hit = (c is not None and c.m == m and len(c.rel) == len(rel) and abs(c.dt - dt) <= tol
                and float(np.max(np.abs(c.rel - rel))) <= tol)
         if hit:
+            # positions move by at most |disp| * 2 tol / window_s: no floor can change when
+            # the cached ones are farther than that from whole pixels
+            if c.margin > float(np.abs(g.disp).max(initial=0.0)) * 2.0 * tol / cfg.window_s \
+                    and c.s_margin > 2.0 * tol:
+                return c
             used = c.used
         else:
             grid = stamp - (m - 1 - np.arange(m)) * dt
@@ -1000,7 +1007,8 @@ class DirectionalDetector:
         # The sample positions, always from this frame's stamps: a trajectory offset within
         # rounding of a whole pixel must take the same floor as without the cache (the
         # clipped positions of off-image operators depend on it).
-        s = np.minimum(np.maximum((stamp - tw) / cfg.window_s, 0.0), _S_MAX)
+        s_raw = (stamp - tw) / cfg.window_s
+        s = np.minimum(np.maximum(s_raw, 0.0), _S_MAX)
         pos = g.end_off[:, None, :] - g.disp[:, None, :] * s[None, :, None]   # (D, N, 2)
         r = np.floor(pos).astype(np.int64)
         if hit and np.array_equal(r, c.r):
@@ -1022,9 +1030,17 @@ class DirectionalDetector:
         off = r[..., 1] * ww + r[..., 0]                                 # (D, N)
         rel0 = (self._anchor_flat.astype(np.intp)[None, :, None] + off[:, None, :])
         self._dcache = None
+        # how far the positions that move with the stamps (not the newest frame's: s = 0
+        # exactly; not along a zero displacement) are from whole pixels, and the moving s
+        # from the clip bounds (seconds)
+        moving = (s_raw != 0.0)[None, :, None] & (g.disp != 0.0)[:, None, :]
+        margin = float(np.abs(pos - np.rint(pos))[moving].min(initial=1.0))
+        sm = s_raw[s_raw != 0.0]
+        s_margin = float(np.minimum(np.abs(sm), np.abs(sm - _S_MAX)).min(initial=1.0)) \
+            * cfg.window_s
         self._tcache = _Timing(m=m, dt=dt, rel=rel, used=used, lmat=l64.astype(np.float32),
                                r=r, frac=frac_dn, wmat=wmat.astype(np.float32),
-                               rel0=rel0.astype(np.intp))
+                               rel0=rel0.astype(np.intp), margin=margin, s_margin=s_margin)
         return self._tcache
 
     def _offset_tables(self, tm, de: np.ndarray):
@@ -1311,16 +1327,32 @@ class DirectionalDetector:
         a2 = xf[:nb]
         a2 += xf[nb:]                                                         # (F, P)
         kb = self._kick_bins(masks, nb)
-        # per-pixel energies (kick bins, below the band, all), pooled (pooling is linear)
-        e_kick = a2[kb["kick"]].sum(axis=0).reshape(mh, mw)
-        k0 = kb["first"]
-        e_low = (a2[:k0].sum(axis=0).reshape(mh, mw) if k0
-                 else np.zeros((mh, mw), np.float32))
-        e_all = a2.sum(axis=0).reshape(mh, mw)
+        # per-pixel energies (kick bins, below the band, all), pooled (pooling is linear):
+        # the three planes one above the other, each with its reflected border rows, in one
+        # blur (the same sums as blurring each plane with BORDER_REFLECT)
         sig = cfg.map_pool
         ks = 2 * int(math.ceil(3 * sig)) + 1
-        eb, el, ea = (cv2.GaussianBlur(e, (ks, ks), sig, borderType=cv2.BORDER_REFLECT)
-                      for e in (e_kick, e_low, e_all))
+        r = ks // 2 if ks // 2 <= mh else 0          # (0: each plane blurred on its own)
+        hp = mh + 2 * r
+        tall = self._work("pool", (3 * hp, mw))
+        planes = [tall[i * hp + r:i * hp + r + mh] for i in range(3)]
+        k0 = kb["first"]
+        np.sum(a2[kb["kick"]], axis=0, out=planes[0].reshape(-1))
+        if k0:
+            np.sum(a2[:k0], axis=0, out=planes[1].reshape(-1))
+        else:
+            planes[1][...] = 0.0
+        np.sum(a2, axis=0, out=planes[2].reshape(-1))
+        if r:
+            for i in range(3):
+                top = i * hp
+                tall[top:top + r] = tall[top + r:top + 2 * r][::-1]
+                tall[top + r + mh:top + hp] = tall[top + mh:top + mh + r][::-1]
+            pooled = cv2.GaussianBlur(tall, (ks, ks), sig, borderType=cv2.BORDER_REFLECT)
+            eb, el, ea = (pooled[i * hp + r:i * hp + r + mh] for i in range(3))
+        else:
+            eb, el, ea = (cv2.GaussianBlur(e, (ks, ks), sig, borderType=cv2.BORDER_REFLECT)
+                          for e in planes)
         ok, off, ok_any = self._map_view(de)
         floor = np.float32(cfg.min_amplitude ** 2)
         bg = _median(eb[ok]) if ok_any else _median(eb.reshape(-1))
