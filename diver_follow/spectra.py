@@ -1152,7 +1152,12 @@ class DirectionalDetector:
                "bands_s": [(h, _as_slice(b), _as_slice(n), len(n)) for h, b, n in bands],
                "above_s": _as_slice(above),
                "nband": int(self._band_masks(freqs, 1)[0].sum()),
-               "sim": _as_slice(np.flatnonzero(freqs <= self.cfg.similarity_max_hz + 1e-9))}
+               "sim": _as_slice(np.flatnonzero(freqs <= self.cfg.similarity_max_hz + 1e-9)),
+               # descending ranks per band length (the first bin holding a band's peak)
+               "rank": {len(b): np.arange(len(b), 0, -1, dtype=np.int16 if len(b) < 30000
+                                          else np.int32)[:, None] for _, b, _ in bands},
+               "edge": any(int(b.min()) == 0 or int(b.max()) == len(freqs) - 1
+                           for _, b, _ in bands)}
         self._mask_cache = (key, out)
         return out
 
@@ -1185,6 +1190,7 @@ class DirectionalDetector:
         masks = self._masks_for(freqs)
         ampt, a2t = self._spec_t                       # (F, K): amplitudes, energies
         band_e = np.zeros(k, np.float32)
+        rank = masks["rank"]
         peak = prom = pk = hsel = None
         for h, bi, near, n_near in masks["bands_s"]:
             # in-band peak and its bin (the first of equal ones: the largest descending rank
@@ -1192,9 +1198,9 @@ class DirectionalDetector:
             sub = ampt[bi]
             nr = len(sub)
             p_h = sub.max(axis=0)
-            rank = np.arange(nr, 0, -1, dtype=np.int16 if nr < 30000 else np.int32)
-            first = nr - (np.equal(sub, p_h) * rank[:, None]).max(axis=0)
-            first = np.minimum(first, nr - 1).astype(np.int64)      # (all-NaN: the last)
+            first = np.subtract(nr, (np.equal(sub, p_h) * rank[nr]).max(axis=0),
+                                dtype=np.int64)
+            np.minimum(first, nr - 1, out=first)                    # (all-NaN: the last)
             j_h = first + bi.start if isinstance(bi, slice) else bi[first]
             band_e += a2t[bi].sum(axis=0)
             n_h = ampt[near].max(axis=0) if n_near else np.zeros(k, np.float32)
@@ -1220,7 +1226,9 @@ class DirectionalDetector:
         den = am - 2 * peak + ap
         off = np.zeros(k, np.float32)
         np.divide(0.5 * (am - ap), den, out=off, where=np.abs(den) > 1e-12)
-        off = np.where((pk > 0) & (pk < nb - 1), np.minimum(np.maximum(off, -0.5), 0.5), 0.0)
+        off = np.minimum(np.maximum(off, -0.5), 0.5)
+        if masks["edge"]:                  # a peak at the first or last bin: no refinement
+            off = np.where((pk > 0) & (pk < nb - 1), off, 0.0)
         kick = np.where(peak > 0, (freqs[pk] + off * freqs[0]) / hsel, 0.0)
         high_e = (a2t[masks["above_s"]].sum(axis=0) if len(masks["above"])
                   else np.zeros(k, np.float32))
