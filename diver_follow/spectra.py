@@ -621,7 +621,7 @@ class DirectionalDetector:
         self._buf = None
         self._ws = {}           # scratch arrays (see _work)
         self._tcache = None     # per-timing tables (see _timing_tables)
-        self._dcache = None     # per ego-offset tables (see _offset_tables)
+        self._dcache = None     # per ego-offset sample indices (see _sample_indices)
         self._mcache = None     # kick-map view mask per ego-offset extent
         self._prev_red = None
         self._ego = np.zeros(2)
@@ -907,10 +907,8 @@ class DirectionalDetector:
         # (4N x 2F) matrix per direction.
         de = np.minimum(np.maximum(self._egoi[sl] - self._egoi[self._head], -g.ego_lim),
                         g.ego_lim)
-        rel, valid = self._offset_tables(tm, de)                         # (D, A, N), (K,)
+        idx, valid = self._sample_indices(tm, de, sl)                    # (D, A, N), (K,)
         nd, na = g.num_dirs, len(g.anchors)
-        idx = np.add(rel, (sl * (g.work_size[0] * g.work_size[1]))[None, None, :],
-                     out=self._work("idx", rel.shape, rel.dtype))
         self._last_r, self._last_frac = tm.r, tm.frac
         taps = np.take(self._qc, idx, out=self._work("taps", idx.shape, np.complex128),
                        mode="clip")                  # (all in range: clip = no buffering)
@@ -1043,23 +1041,28 @@ class DirectionalDetector:
                                rel0=rel0.astype(np.intp), margin=margin, s_margin=s_margin)
         return self._tcache
 
-    def _offset_tables(self, tm, de: np.ndarray):
-        """Flat in-frame sample offsets (D, A, N) and the in-view flags (K,) for the
-        per-frame ego offsets ``de`` (N, 2): cached while they repeat (a still camera)."""
-        key = de.tobytes()
-        c = self._dcache
-        if c is not None and c[0] is tm and c[1] == key:
-            return c[2], c[3]
+    def _sample_indices(self, tm, de: np.ndarray, slots: np.ndarray):
+        """Flat buffer indices (D, A, N) of every operator sample and the in-view flags
+        (K,), for the per-frame ego offsets ``de`` (N, 2) and ring slots (N,). Indices are
+        kept inside each sample's frame: a position off the image reads a wrong pixel of
+        that frame, which only operators that ``_in_view`` rejects do. While the offsets
+        repeat (a still camera) the previous indices only move with the slots."""
         g = self._geo
         ww, wh = g.work_size
-        rel = np.add(tm.rel0, (de[:, 1] * ww + de[:, 0])[None, None, :],
-                     out=self._work("rel", tm.rel0.shape, tm.rel0.dtype))
-        # keep the 2x2 bilinear taps inside the frame (a position off the image reads a
-        # wrong pixel of that frame, which only operators that _in_view rejects do)
-        np.minimum(np.maximum(rel, 0, out=rel), ww * wh - ww - 2, out=rel)
-        valid = self._in_view(tm.r, de)
-        self._dcache = (tm, key, rel, valid)
-        return rel, valid
+        hw = ww * wh
+        base = slots * hw                                                # (N,)
+        key = de.tobytes()
+        idx = self._work("idx", tm.rel0.shape, tm.rel0.dtype)
+        c = self._dcache
+        if c is not None and c[0] is tm and c[1] == key:
+            idx += (base - c[2])[None, None, :]
+        else:
+            idx = np.add(tm.rel0, (de[:, 1] * ww + de[:, 0] + base)[None, None, :], out=idx)
+            np.maximum(idx, base[None, None, :], out=idx)
+            np.minimum(idx, (base + (hw - ww - 2))[None, None, :], out=idx)
+            c = (tm, key, None, self._in_view(tm.r, de))
+        self._dcache = (tm, key, base, c[3])
+        return idx, c[3]
 
     def _in_view(self, r: np.ndarray, de: np.ndarray) -> np.ndarray:
         """(K,) True where every sample of the operator saw its scene point inside the
