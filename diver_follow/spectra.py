@@ -575,6 +575,20 @@ def _as_slice(ix: np.ndarray):
     return ix
 
 
+_PC_IN_PLACE: list = []
+
+
+def _pc_in_place() -> bool:
+    """Whether this OpenCV's phaseCorrelate windows its inputs in place (4.x; probed once)."""
+    if not _PC_IN_PLACE:
+        a = np.arange(64, dtype=np.float32).reshape(8, 8) % 7 + 1
+        b = np.roll(a, 1, axis=1).copy()
+        a0 = a.copy()
+        cv2.phaseCorrelate(a, b, cv2.createHanningWindow((8, 8), cv2.CV_32F))
+        _PC_IN_PLACE.append(not np.array_equal(a, a0))
+    return _PC_IN_PLACE[0]
+
+
 # Frames are gain-normalised to a mean of 100; the operators' ring buffer stores them minus
 # this level. The spectra do not change (the weighted demeaning removes any constant), but
 # the float32 products no longer carry the large common level: smaller rounding errors.
@@ -739,6 +753,14 @@ class DirectionalDetector:
         self._map_ema, self._map_egoi = ema, ema_egoi
         self._count, self._head = n, n - 1
 
+    def _drop_caches(self) -> None:
+        """Forget every table cached between frames (the next frame recomputes them from
+        scratch; its result must not change beyond float rounding)."""
+        self._tcache = self._dcache = self._mcache = None
+        self._mask_cache = self._ref_cache = self._kb_cache = self._gcache = None
+        if self._buf is not None:
+            self._mshift_de[:] = _NO_SHIFT
+
     def _work(self, name: str, shape: tuple, dtype=np.float32) -> np.ndarray:
         """A scratch array kept between frames (large per-frame temporaries would otherwise
         be fresh memory every frame: page faults). Never part of a result."""
@@ -794,9 +816,12 @@ class DirectionalDetector:
             small = cv2.pyrDown(red)
             if self._prev_red is not None and self._prev_red.shape == small.shape:
                 # OpenCV 4.x phaseCorrelate multiplies its inputs by the window in
-                # place (5.x does not): pass copies so the stored frame stays unwindowed
-                # (else the next call correlates a hann^2- against a hann-windowed frame).
-                (dx, dy), resp = cv2.phaseCorrelate(self._prev_red.copy(), small.copy(),
+                # place (5.x does not): there, pass copies so the stored frame stays
+                # unwindowed (else the next call correlates a hann^2- against a
+                # hann-windowed frame).
+                a, b = ((self._prev_red.copy(), small.copy()) if _pc_in_place()
+                        else (self._prev_red, small))
+                (dx, dy), resp = cv2.phaseCorrelate(a, b,
                                                     self._hann(small.shape[1], small.shape[0]))
                 lim = 0.125 * ww
                 if (resp >= cfg.ego_min_response and math.isfinite(dx) and math.isfinite(dy)
