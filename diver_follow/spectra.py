@@ -65,10 +65,16 @@ candidates, each reported as the best operator (in-band peak x prominence) of th
 anchor with ``centre`` = the map peak and ``score`` = the map value. Directions still come
 from the operators; the map only decides where.
 
-Speed: each frame is reduced, blurred, gain-normalised and written once into a padded ring
-buffer; all K x N samples of the window are one ``np.take`` with indices built from small
-per-direction and per-frame tables, and resampling + weighting + demeaning + DFT are one
-(N x 2F) matrix applied with one matrix product.
+Speed: each frame is reduced, blurred, gain-normalised and written once into a ring buffer
+that holds every pixel's four bilinear taps side by side (16 bytes), so all K x N samples of
+the window are one ``np.take`` of 16-byte rows; bilinear weights + resampling + weighting +
+demeaning + DFT are one (4N x 2F) matrix per direction, applied as one batched matrix
+product. What depends only on the stamps' pattern relative to the newest frame (the frames
+used, those matrices, the trajectory offsets) is cached while it repeats within the stamps'
+float resolution (a steady frame rate), the sample indices while the ego offsets repeat, and
+each kick-map frame's whole-pixel-shifted copy while its offset to the newest frame stays;
+``_drop_caches`` forgets them all (the result does not change beyond float rounding). Large
+per-frame temporaries live in scratch arrays kept between frames (no page faults).
 """
 
 from __future__ import annotations
