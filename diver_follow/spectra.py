@@ -321,6 +321,12 @@ _PAPER_CROSS8 = ("left-to-right", "top-left-to-bottom-right", "top-to-bottom",
                  "top-right-to-bottom-left", "right-to-left", "bottom-right-to-top-left",
                  "bottom-to-top", "bottom-left-to-top-right")
 _MAP_BORDER = 2  # kick-map pixels at each image border that never detect
+# Probe positions around a map peak, in map px (x, y): a 3x3 grid two map px apart. The
+# peak of the stationary map lags a moving target (its pixels saw the target longest where
+# it has been); measured on a kicking patch moving along each direction (test_spectra),
+# the right direction won in 12 of the 12 localised directions with the grid, 10 of 12
+# with the peak alone.
+_PROBE_GRID = tuple(np.array(v, float).ravel() for v in np.meshgrid([-2, 0, 2], [-2, 0, 2]))
 _S_MAX = 1.25  # trajectories are followed back to 1.25 windows (bracketing frames)
 
 
@@ -552,6 +558,7 @@ class DirectionalDetector:
         self._q = 1
         self._persist = None
         self._map_centres = {}
+        self._probes = {}
         self._map_metrics = {}
         self._map_prev = []
         self._recent = collections.deque(maxlen=8)
@@ -819,6 +826,8 @@ class DirectionalDetector:
             if gap > max_gap:
                 status = f"frame gap of {gap:.2f} s in the window (limit {max_gap:.2f} s)"
         self._map_in = (sl, lmat) if cfg.scoring == "map" else None
+        self._probe_in = (sl, lmat, s, de)
+        self._probes = {}
         sc = self._score(amp, x, freqs, dt, m, status == STATUS_OK, idx, lmat, sl, valid)
         if status == STATUS_OK and len(sc["candidates"]) == 0:
             status = STATUS_NO_CANDIDATE
@@ -827,6 +836,8 @@ class DirectionalDetector:
         # Geometry in source px (newest-image coordinates).
         k = g.num_ops
         end_w = (g.anchors[:, None, :] + g.end_off[None]).reshape(k, 2) + np.asarray(frac)
+        for a, pr in self._probes.items():                  # map-mode probes
+            end_w[a * g.num_dirs:(a + 1) * g.num_dirs] = np.asarray(pr["pos"]) + frac
         disp_k = np.tile(g.disp, (len(g.anchors), 1))
         start_w = end_w - disp_k * float(np.clip((stamp - grid[0]) / cfg.window_s, 0, 1))
         end_s = self._to_src(end_w)
@@ -968,8 +979,13 @@ class DirectionalDetector:
         self._ref_cache = (key, ref)
         return ref
 
-    def _score(self, amp, x, freqs, dt, m, resolvable, idx, lmat, slots, valid) -> dict:
-        cfg, g = self.cfg, self._geo
+    def _metrics(self, amp: np.ndarray, freqs: np.ndarray, m: int, dt: float) -> dict:
+        """Per-operator spectral metrics of amplitude spectra ``amp`` (K, F): the in-band
+        peak (of the band or its second harmonic, whichever stands out more), its
+        prominence over the out-of-band neighbours, its bin, the harmonic, the band energy,
+        the refined kick frequency, the band/high-band energy ratio and the Bhattacharyya
+        similarity to the reference."""
+        cfg = self.cfg
         k, nb = amp.shape
         eps = np.float32(1e-6)
         masks = self._masks_for(freqs)
@@ -1016,7 +1032,17 @@ class DirectionalDetector:
         sim_mask = freqs <= cfg.similarity_max_hz + 1e-9
         ref = self._reference_on(freqs, m, dt)
         sim = bhattacharyya(amp[:, sim_mask], ref[sim_mask])
+        return {"peak": peak, "prom": prom, "pk": pk, "band_e": band_e, "kick": kick,
+                "ratio": ratio, "sim": sim}
 
+    def _score(self, amp, x, freqs, dt, m, resolvable, idx, lmat, slots, valid) -> dict:
+        cfg, g = self.cfg, self._geo
+        k = amp.shape[0]
+        eps = np.float32(1e-6)
+        masks = self._masks_for(freqs)
+        mt = self._metrics(amp, freqs, m, dt)
+        peak, prom, pk, band_e = mt["peak"], mt["prom"], mt["pk"], mt["band_e"]
+        kick, ratio, sim = mt["kick"], mt["ratio"], mt["sim"]
         ok_amp = (peak >= cfg.min_amplitude) & valid
         na = len(g.anchors)
         self._map_centres = {}
@@ -1032,7 +1058,16 @@ class DirectionalDetector:
             score = np.asarray(peak * np.minimum(1.0, prom / max(cfg.min_prominence, eps)),
                                np.float32)
             smap = self._kick_map(masks, resolvable)
-            cands = self._map_candidates(smap, score, resolvable)
+            cands = self._map_candidates(smap, score, resolvable, (freqs, m, dt))
+            nd = g.num_dirs
+            for a, pr in self._probes.items():   # the probes replace their anchor's rows
+                rows = slice(a * nd, (a + 1) * nd)
+                amp[rows] = pr["amp"]
+                for name, arr in (("band_e", band_e), ("ratio", ratio), ("sim", sim),
+                                  ("kick", kick), ("peak", peak), ("prom", prom)):
+                    arr[rows] = pr[name]
+                score[rows] = pr["op_score"]
+                score[pr["k"]] = pr["map_score"]
             self.last_metrics = {"peak": peak, "prominence": prom, "similarity": sim,
                                  "ratio": ratio, "contrast": contrast, "novelty": novelty,
                                  "valid": valid, "score": score, "map": smap,
@@ -1161,13 +1196,50 @@ class DirectionalDetector:
         p = self._to_src(np.array([[wx, wy]], np.float64))[0]
         return float(p[0]), float(p[1])
 
+    def _probe(self, wx, wy, timing: tuple) -> dict:
+        """The D direction shapes re-anchored with their newest sample at working-buffer
+        position (wx, wy) (a map peak): spectra and metrics (each (D, ...)). The grid's
+        anchors are 16 px apart, so the operators of the nearest anchor rarely lie on the
+        path of a small moving target; probes at the peak do, and the direction whose
+        path the target followed sees its kick through the whole window."""
+        g = self._geo
+        ww, wh = g.work_size
+        sl, lmat, s, de = self._probe_in
+        at = np.stack(np.broadcast_arrays(np.asarray(wx, float), np.asarray(wy, float)),
+                      -1).reshape(-1, 1, 1, 2)                           # (Q, 1, 1, 2)
+        pos = (at - g.disp[None, :, None, :] * s[None, None, :, None]
+               + de[None, None, :, :]).reshape(-1, len(s), 2)            # (Q*D, N, 2)
+        pos[..., 0] = np.clip(pos[..., 0], 0.0, ww - 1.0)
+        pos[..., 1] = np.clip(pos[..., 1], 0.0, wh - 1.0)
+        r = np.minimum(np.floor(pos).astype(np.int64), (ww - 2, wh - 2))
+        fx, fy = (pos - r).astype(np.float32).transpose(2, 0, 1)
+        idx = (sl.astype(np.int64) * (ww * wh))[None, :] + r[..., 1] * ww + r[..., 0]
+        f = self._flat
+        sig = ((np.take(f, idx) * (1 - fx) + np.take(f, idx + 1) * fx) * (1 - fy)
+               + (np.take(f, idx + ww) * (1 - fx) + np.take(f, idx + ww + 1) * fx) * fy)
+        x = sig.astype(np.float32) @ lmat
+        nb = lmat.shape[1] // 2
+        amp = np.sqrt(x[:, :nb] ** 2 + x[:, nb:] ** 2)
+        out = self._metrics(amp, *timing)
+        out["amp"] = amp
+        eps = np.float32(1e-6)
+        out["op_score"] = np.asarray(
+            out["peak"] * np.minimum(1.0, out["prom"] / max(self.cfg.min_prominence, eps)),
+            np.float32)
+        return out
+
     def _map_candidates(self, smap: np.ndarray, op_score: np.ndarray,
-                        resolvable: bool) -> np.ndarray:
-        """Local maxima of the smoothed map above ``map_threshold``, best first, each
-        reported as the best operator (by in-band peak) of the nearest anchor; its
-        ``centre`` becomes the map peak. Operator scores are replaced by the map value."""
+                        resolvable: bool, timing: tuple) -> np.ndarray:
+        """Local maxima of the smoothed map above ``map_threshold``, best first. Each is
+        probed with the D direction shapes anchored on a 3x3 grid around the peak
+        (``_probe``, ``_PROBE_GRID``); the candidate is the probe (position, direction)
+        with the largest in-band peak x prominence, and the D probes at its position
+        replace the operators of the nearest anchor not already used (so the message stays
+        self-describing: every point carries its own geometry). The candidate's ``centre``
+        is the map peak and its score the map value."""
         cfg, g = self.cfg, self._geo
         self._map_centres = {}
+        self._probes = {}
         if not resolvable:
             self._map_prev = []
             return np.zeros(0, np.int32)
@@ -1189,16 +1261,25 @@ class DirectionalDetector:
             return np.zeros(0, np.int32)
         peaks = peaks[np.argsort(-smap.reshape(-1)[peaks], kind="stable")]
         nd = g.num_dirs
-        per = op_score.reshape(len(g.anchors), nd)
         out: list[int] = []
         for pidx in peaks:
             my, mx = divmod(int(pidx), mw)
             wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
-            a = int(np.argmin(np.hypot(g.anchors[:, 0] - wx, g.anchors[:, 1] - wy)))
-            k = a * nd + int(np.argmax(per[a]))
-            if k in self._map_centres:
-                continue
-            op_score[k] = smap[my, mx]
+            dist = np.hypot(g.anchors[:, 0] - wx, g.anchors[:, 1] - wy)
+            if self._probes:
+                dist[list(self._probes)] = np.inf
+            a = int(np.argmin(dist))
+            if not np.isfinite(dist[a]):
+                break
+            ox, oy = wx + _PROBE_GRID[0] * f, wy + _PROBE_GRID[1] * f
+            pr = self._probe(ox, oy, timing)
+            best = int(np.argmax(pr["peak"] * pr["prom"]))
+            q, d = divmod(best, nd)
+            rows = slice(q * nd, (q + 1) * nd)
+            pr = {name: v[rows] for name, v in pr.items()}
+            k = a * nd + d
+            pr.update(k=k, map_score=float(smap[my, mx]), pos=(float(ox[q]), float(oy[q])))
+            self._probes[a] = pr
             self._map_centres[k] = (float(mx), float(my))
             self._map_prev.append((mx, my))
             out.append(k)

@@ -239,6 +239,10 @@ COMBINED_DIRECTIONS = [0, 3, 4, 5, 8, 9, 11, 12, 14, 15, 16]
 # map_max_low fades them out (0-5 of 16 frames; 13-16 of 16 with the fade off). Along
 # 1, 3, 7 (fast diagonals) and 14, 15 the patch stays below 3.0 even without the fade
 # (0 of 16): a known limit of the map mode, not asserted.
+# Where the map localises the patch, the direction comes from probes anchored around the
+# map peak (spectra._probe): measured, the right direction in 87-100 % of the found frames
+# for all 12 directions the map finds (with the grid anchors' operators alone: 3-100 %,
+# e.g. 3 of 16 for 0 = right).
 MAP_DIRECTIONS = [0, 4, 8, 11, 12, 16]
 MAP_FADED_DIRECTIONS = [2, 5, 6, 9, 10, 13]
 
@@ -275,8 +279,9 @@ def test_kicking_patch_found_along_each_direction_combined(d):
 
 @pytest.mark.parametrize("d", MAP_DIRECTIONS)
 def test_kicking_patch_localised_by_the_map(d):
-    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0))
+    n, found, agree = _moving_patch(d, DetectorConfig(map_threshold=3.0))
     assert n > 0 and found >= 0.75 * n
+    assert agree >= 0.8 * found
 
 
 @pytest.mark.parametrize("d", MAP_FADED_DIRECTIONS)
@@ -284,8 +289,9 @@ def test_low_band_fade_drops_a_patch_moving_across_its_outline(d):
     """The documented limit above: without the low-band fade the map finds these."""
     n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0))
     assert found <= 0.35 * n
-    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_max_low=1.0))
+    n, found, agree = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_max_low=1.0))
     assert found >= 0.5 * n
+    assert agree >= 0.6 * found
 
 
 def test_two_patches_give_two_candidates():
