@@ -240,9 +240,9 @@ COMBINED_DIRECTIONS = [0, 3, 4, 5, 8, 9, 11, 12, 14, 15, 16]
 # 1, 3, 7 (fast diagonals) and 14, 15 the patch stays below 3.0 even without the fade
 # (0 of 16): a known limit of the map mode, not asserted.
 # Where the map localises the patch, the direction comes from probes anchored around the
-# map peak (spectra._probe): measured, the right direction in 87-100 % of the found frames
-# for all 12 directions the map finds (with the grid anchors' operators alone: 3-100 %,
-# e.g. 3 of 16 for 0 = right).
+# map peak (spectra._probe): measured, the right direction in 14-16 of 16 frames for these
+# 6 (the nearest anchor's own operators: 3-16 of 16, e.g. 3 for 0 = right), and in 10-16
+# of 13-16 found frames for the 6 below with the fade off.
 MAP_DIRECTIONS = [0, 4, 8, 11, 12, 16]
 MAP_FADED_DIRECTIONS = [2, 5, 6, 9, 10, 13]
 
