@@ -658,6 +658,7 @@ class DirectionalDetector:
         self._persist = None
         self._map_centres = {}
         self._probes = {}
+        self._probe_tab = None
         self._map_metrics = {}
         self._map_prev = []
         self._recent = collections.deque(maxlen=8)
@@ -1521,19 +1522,24 @@ class DirectionalDetector:
         g = self._geo
         ww, wh = g.work_size
         sl, lmat, s, de = self._probe_in
+        pt = self._probe_tab
+        if pt is None or pt[0] is not self._probe_in:   # this frame's tables, once
+            pt = self._probe_tab = (
+                self._probe_in, g.disp[None, :, None, :] * s[None, None, :, None],
+                de[None, None, :, :], sl.astype(np.int64) * (ww * wh),
+                np.array([ww - 1.0, wh - 1.0]), np.array([ww - 2, wh - 2]))
+        _, dsp, de4, base, hi, rmax = pt
         at = np.stack(np.broadcast_arrays(np.asarray(wx, float), np.asarray(wy, float)),
                       -1).reshape(-1, 1, 1, 2)                           # (Q, 1, 1, 2)
-        pos = (at - g.disp[None, :, None, :] * s[None, None, :, None]
-               + de[None, None, :, :]).reshape(-1, len(s), 2)            # (Q*D, N, 2)
-        pos[..., 0] = np.clip(pos[..., 0], 0.0, ww - 1.0)
-        pos[..., 1] = np.clip(pos[..., 1], 0.0, wh - 1.0)
-        r = np.minimum(np.floor(pos).astype(np.int64), (ww - 2, wh - 2))
+        pos = (at - dsp + de4).reshape(-1, len(s), 2)                    # (Q*D, N, 2)
+        np.minimum(np.maximum(pos, 0.0, out=pos), hi, out=pos)
+        r = np.minimum(np.floor(pos).astype(np.int64), rmax)
         fx, fy = (pos - r).astype(np.float32).transpose(2, 0, 1)
-        idx = (sl.astype(np.int64) * (ww * wh))[None, :] + r[..., 1] * ww + r[..., 0]
+        idx = base[None, :] + r[..., 1] * ww + r[..., 0]
         v = np.take(self._qc, idx).view(np.float32).reshape(idx.shape + (4,))   # 4 taps
-        sig = ((v[..., 0] * (1 - fx) + v[..., 1] * fx) * (1 - fy)
-               + (v[..., 2] * (1 - fx) + v[..., 3] * fx) * fy)
-        x = sig.astype(np.float32) @ lmat
+        gx, gy = 1 - fx, 1 - fy
+        sig = ((v[..., 0] * gx + v[..., 1] * fx) * gy + (v[..., 2] * gx + v[..., 3] * fx) * fy)
+        x = sig @ lmat
         nb = lmat.shape[1] // 2
         amp = np.sqrt(x[:, :nb] ** 2 + x[:, nb:] ** 2)
         out = self._metrics(amp, *timing)
