@@ -123,6 +123,11 @@ detector:
     #   only this fraction of map_threshold (a diver once found is held through weaker kicks);
     #   range: [0, 1]; default: 0.15
     map_hold: 0.15
+    # map: a detection's centre is the centroid of the pooled kick-band energy within this
+    #   radius (map pixels) of the map peak (0 = the peak): the peak sits on the sweeping fins
+    #   at the diver's end, the legs and the body kicking with them pull the centre toward the
+    #   diver; unit: px; range: [0, 50]; default: 9.0
+    map_centroid_radius: 9.0
     # compensate the camera's own motion (global image shift by phase correlation on the
     #   reduced image); default: true
     ego_motion: true

@@ -173,6 +173,10 @@ DETECTOR_PARAMS = [
     ParamSpec("map_hold", 0.15, "map: hysteresis; a peak within one anchor spacing of a "
               "previous frame's detection needs only this fraction of map_threshold (a "
               "diver once found is held through weaker kicks)", "", 0.0, 1.0),
+    ParamSpec("map_centroid_radius", 9.0, "map: a detection's centre is the centroid of the "
+              "pooled kick-band energy within this radius (map pixels) of the map peak (0 = "
+              "the peak): the peak sits on the sweeping fins at the diver's end, the legs and "
+              "the body kicking with them pull the centre toward the diver", "px", 0.0, 50.0),
     ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift by "
               "phase correlation on the reduced image)"),
     ParamSpec("ego_min_response", 0.05, "phase-correlation peak response below which a "
@@ -223,6 +227,7 @@ class DetectorConfig:
     map_threshold: float = 7.0
     map_max_low: float = 0.45
     map_hold: float = 0.15
+    map_centroid_radius: float = 9.0
     ego_motion: bool = True
     ego_min_response: float = 0.05
     ego_max_shift: float = 1.0
@@ -1199,12 +1204,33 @@ class DirectionalDetector:
             if k in self._map_centres:
                 continue
             op_score[k] = smap[my, mx]
-            self._map_centres[k] = (float(mx), float(my))
+            self._map_centres[k] = self._map_centroid(mx, my)
             self._map_prev.append((mx, my))
             out.append(k)
             if len(out) >= cfg.max_candidates:
                 break
         return np.array(out, np.int32)
+
+    def _map_centroid(self, mx: int, my: int) -> tuple[float, float]:
+        """The centre reported for the map peak (mx, my): the centroid of the pooled
+        kick-band energy within ``map_centroid_radius`` map px of the peak (0 = the peak).
+        The peak sits where the fins sweep, at the diver's end; the energy of the legs and
+        of the body moving with the kick pulls the centroid toward the diver's middle."""
+        r = float(self.cfg.map_centroid_radius)
+        band = self._map_metrics.get("map_band")
+        if r <= 0.0 or band is None:
+            return float(mx), float(my)
+        mh, mw = band.shape
+        ir = int(math.ceil(r))
+        y0, y1 = max(0, my - ir), min(mh, my + ir + 1)
+        x0, x1 = max(0, mx - ir), min(mw, mx + ir + 1)
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        w = np.where((xx - mx) ** 2 + (yy - my) ** 2 <= r * r,
+                     band[y0:y1, x0:x1].astype(np.float64), 0.0)
+        tot = float(w.sum())
+        if not tot > 0.0:
+            return float(mx), float(my)
+        return float((w * xx).sum() / tot), float((w * yy).sum() / tot)
 
     def _persistence_gate(self, passing: np.ndarray, frame_dt: float) -> np.ndarray:
         """Keep operators whose anchor neighbourhood (3x3 anchors) has had a passing

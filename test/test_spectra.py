@@ -281,11 +281,34 @@ def test_kicking_patch_localised_by_the_map(d):
 
 @pytest.mark.parametrize("d", MAP_FADED_DIRECTIONS)
 def test_low_band_fade_drops_a_patch_moving_across_its_outline(d):
-    """The documented limit above: without the low-band fade the map finds these."""
-    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0))
+    """The documented limit above: without the low-band fade the map finds these.
+    (Measured with the map peak as the centre, map_centroid_radius 0: the centroid puts
+    the few faded detections left nearer the patch, which this test does not judge.)"""
+    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_centroid_radius=0.0))
     assert found <= 0.35 * n
-    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_max_low=1.0))
+    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_max_low=1.0,
+                                                  map_centroid_radius=0.0))
     assert found >= 0.5 * n
+
+
+def test_map_centre_is_pulled_from_the_fin_peak_toward_the_kicking_legs():
+    """A strong kicking part (the fins) with a weaker one beside it (the legs): the map
+    peaks at the outer end of the strong one; the reported centre is the centroid of the
+    kick energy around the peak, so it moves toward the weaker part (the diver's body)."""
+    fin, leg = (150.0, 150.0), (200.0, 150.0)
+    med = {}
+    for radius in (0.0, DetectorConfig().map_centroid_radius):
+        sc = Scene(seed=11).add_patch(fin, size=(18.0, 12.0), contrast=-50.0)
+        sc.add_patch(leg, size=(22.0, 10.0), contrast=-22.0)
+        _, res = run(sc.frame, stamps(10, 4.0), DetectorConfig(map_centroid_radius=radius))
+        xy = [r.centre[best(r)] for r in done(res, SETTLE) if best(r) is not None]
+        assert len(xy) >= 8
+        med[radius] = np.median(xy, axis=0)
+        assert abs(med[radius][1] - fin[1]) < 8.0
+    peak, centre = med[0.0], med[DetectorConfig().map_centroid_radius]
+    assert peak[0] < fin[0] - 5.0          # the peak: the strong part's outer end
+    assert centre[0] > peak[0] + 5.0       # pulled toward the legs ...
+    assert centre[0] < leg[0]              # ... and still on the strong part's side
 
 
 def test_two_patches_give_two_candidates():
