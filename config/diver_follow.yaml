@@ -234,6 +234,15 @@ tracker:
     # without a measurement this long the track is dropped; unit: s; range: [0.001, 36000];
     #   default: 6.0
     forget_timeout: 6.0
+    # a confirmed track without a gated measurement this long hands over to another diver's
+    #   confirmed tracklet (0 = never switch); unit: s; range: [0, 3600]; default: 1.2
+    switch_after_s: 1.2
+    # a tracklet lasting switch_after_s with this many times the track's evidence (score EMA)
+    #   takes the track over (0 = only when the track is stale); range: [0, 1000]; default: 3.0
+    switch_evidence_ratio: 3.0
+    # association radius of the other divers' tracklets (plus their motion); unit: px; range:
+    #   [1, 10000]; default: 60.0
+    tracklet_gate_px: 60.0
     # a frame at most this much older than the last is ignored; older resets; unit: s; range:
     #   [0, 10]; default: 0.0
     stale_tolerance_s: 0.0

@@ -16,7 +16,12 @@ The detector hands over, once per frame, a ranked list of :class:`Candidate` (be
 * lifecycle "searching" -> "tracking" -> "lost" -> "searching" driven by the time since
   the last gated measurement (``predict_timeout`` < ``lost_timeout`` < ``forget_timeout``);
   re-acquisition in "lost" prefers candidates whose kick spectrum matches the running
-  signature of the lost diver (kick frequency and Bhattacharyya coefficient).
+  signature of the lost diver (kick frequency and Bhattacharyya coefficient);
+* tracklets of the candidates a confirmed track leaves (other divers, clutter): when the
+  track has had no measurement for ``switch_after_s``, or another tracklet's kick has
+  been ``switch_evidence_ratio`` x stronger for that long, the track hands over to the
+  best confirmed tracklet (new filter and signature). A diver who stops kicking, swims
+  off or is hidden no longer leaves the track waiting for it while another is in view.
 
 Time comes only from the stamps passed in: dt = 0 updates without predicting, dt < 0
 (a bag loop) resets the track, a dt longer than ``lost_timeout`` is a gap (counted; the
@@ -65,6 +70,7 @@ from .params import ParamSpec, build_config
 
 STATES = ("searching", "tracking", "lost")
 MAX_WARNINGS = 100
+MAX_TRACKLETS = 8
 
 # --------------------------------------------------------------------------------------
 # Parameters
@@ -158,6 +164,16 @@ TRACKER_PARAMS: tuple[ParamSpec, ...] = (
               unit="s", lo=0.001, hi=3600.0),
     ParamSpec("forget_timeout", 6.0, "without a measurement this long the track is dropped",
               unit="s", lo=0.001, hi=36000.0),
+    ParamSpec("switch_after_s", 1.2,
+              "a confirmed track without a gated measurement this long hands over to another "
+              "diver's confirmed tracklet (0 = never switch)", unit="s", lo=0.0, hi=3600.0),
+    ParamSpec("switch_evidence_ratio", 3.0,
+              "a tracklet lasting switch_after_s with this many times the track's evidence "
+              "(score EMA) takes the track over (0 = only when the track is stale)",
+              lo=0.0, hi=1000.0),
+    ParamSpec("tracklet_gate_px", 60.0,
+              "association radius of the other divers' tracklets (plus their motion)",
+              unit="px", lo=1.0, hi=10000.0),
     ParamSpec("stale_tolerance_s", 0.0,
               "a frame at most this much older than the last is ignored; older resets",
               unit="s", lo=0.0, hi=10.0),
@@ -206,6 +222,9 @@ class TrackerConfig:
     predict_timeout: float
     lost_timeout: float
     forget_timeout: float
+    switch_after_s: float
+    switch_evidence_ratio: float
+    tracklet_gate_px: float
     stale_tolerance_s: float
 
     def check(self) -> None:
@@ -530,11 +549,30 @@ class _Track:
     lost: bool = False
     direction: int = -1
     signature: Signature = field(default_factory=Signature)
+    evidence: float = 0.0   # EMA (time constant switch_after_s) of the measured scores
+    t_evidence: float = math.nan
+    last_score: float = 0.0
+
+
+@dataclass
+class _Tracklet:
+    """A lightweight track of a candidate the main track does not use (another diver or
+    clutter): nearest-neighbour association, smoothed velocity, detection history."""
+
+    x: float
+    y: float
+    t_first: float
+    t_last: float
+    last: Candidate
+    vx: float = 0.0
+    vy: float = 0.0
+    hits: int = 1
+    evidence: float = 0.0   # EMA (time constant switch_after_s) of the score, 0 when unseen
 
 
 _STAT_KEYS = ("frames", "updates", "gated_out", "signature_rejected", "invalid_candidates",
               "empty_frames", "acquisitions", "reacquisitions", "lost_events", "forgotten",
-              "tentative_dropped", "resets", "gaps", "dt_zero", "stale_frames")
+              "tentative_dropped", "resets", "gaps", "dt_zero", "stale_frames", "switches")
 
 
 class DiverTracker:
@@ -550,7 +588,8 @@ class DiverTracker:
     signature_rejected (inside the gate but unlike a mature signature),
     invalid_candidates (non-finite), empty_frames, acquisitions (tracks confirmed),
     reacquisitions (lost -> tracking), lost_events, forgotten, tentative_dropped, resets
-    (with ``last_reset_reason``), gaps (dt > lost_timeout), dt_zero, stale_frames.
+    (with ``last_reset_reason``), gaps (dt > lost_timeout), dt_zero, stale_frames,
+    switches (hand-overs to another diver's tracklet).
 
     Lifecycle, with t = time since the last gated measurement:
     "searching" (no track, or a tentative one with fewer than ``confirm_hits`` hits; a
@@ -560,7 +599,9 @@ class DiverTracker:
     ``predict_timeout`` and then held) -> "lost" (t > ``lost_timeout``; a gated candidate
     or one outside the gate that matches the signature with similarity >=
     ``reacquire_min_similarity`` brings it back to "tracking") -> "searching" (t >
-    ``forget_timeout``, track and signature dropped).
+    ``forget_timeout``, track and signature dropped). A confirmed track is handed over
+    to another diver's confirmed tracklet when t >= ``switch_after_s`` or when that
+    tracklet's kick has been far stronger for that long (``stats["switches"]``).
     """
 
     def __init__(self, cfg: TrackerConfig | None = None,
@@ -574,6 +615,8 @@ class DiverTracker:
         self._track: _Track | None = None
         self._t: float | None = None
         self._measured = False  # whether the last frame was corrected by a measurement
+        self._others: list[_Tracklet] = []   # tracklets of the candidates the track leaves
+        self._claimed: set[int] = set()      # ids of this frame's candidates in the gate
         self._set_image_size(image_size)
 
     # --- public API --------------------------------------------------------------------
@@ -605,6 +648,7 @@ class DiverTracker:
     def reset(self, reason: str) -> None:
         """Drop the track and its signature; ``reason`` goes to ``warnings``."""
         self._track = None
+        self._others = []
         self.stats["resets"] += 1
         self.last_reset_reason = reason
         self._warn(f"tracker reset: {reason}")
@@ -641,6 +685,7 @@ class DiverTracker:
         if dt is not None and dt > self.cfg.lost_timeout:
             self.stats["gaps"] += 1
 
+        self._claimed = set()
         tr = self._track
         if tr is not None and dt is not None:
             if dt > 0.0:
@@ -665,6 +710,8 @@ class DiverTracker:
                 elif stamp - tr.t_update > self.cfg.predict_timeout:
                     self._track = None
                     self.stats["tentative_dropped"] += 1
+        if self._follow_others(cands, stamp):
+            measured = True
         self._measured = measured
         return self._estimate(stamp, measured)
 
@@ -743,6 +790,7 @@ class DiverTracker:
                     heading=self._unit_velocity(best), t_heading=stamp,
                     direction=int(best.direction))
         tr.last_post = tr.ukf.x[:2].copy()
+        tr.last_score = float(best.score)
         tr.signature.update(best, self.cfg.signature_alpha)
         tr.confirmed = self.cfg.confirm_hits <= 1
         if tr.confirmed:
@@ -811,6 +859,7 @@ class DiverTracker:
         w_sig = cfg.reacquire_signature_weight if tr.lost else cfg.signature_weight
         best = None
         reacq = None
+        self._claimed = set()
         for c in cands:
             R = self._R(c, best_score)
             y = np.array([c.x, c.y], dtype=float) - zp
@@ -819,6 +868,8 @@ class DiverTracker:
             except np.linalg.LinAlgError:
                 d2 = math.inf
             sim = tr.signature.similarity(c, cfg.kick_sigma_hz) if mature else math.nan
+            if d2 <= cfg.gate_chi2 and not tr.lost:
+                self._claimed.add(id(c))
             if not d2 <= cfg.gate_chi2:
                 self.stats["gated_out"] += 1
                 if tr.lost and math.isfinite(sim) and sim >= cfg.reacquire_min_similarity:
@@ -878,6 +929,7 @@ class DiverTracker:
         if not (sim < cfg.reacquire_min_similarity):
             tr.signature.update(c, cfg.signature_alpha)
         tr.t_update = stamp
+        tr.last_score = float(c.score)
         tr.lost = False
         tr.hits += 1
         if not tr.confirmed and tr.hits >= cfg.confirm_hits:
@@ -893,10 +945,128 @@ class DiverTracker:
         tr.t_heading = stamp
         tr.t_update = stamp
         tr.direction = int(c.direction)
+        tr.last_score = float(c.score)
         tr.signature.update(c, self.cfg.signature_alpha)
         tr.lost = False
         self.last_nis = math.nan
         self.stats["reacquisitions"] += 1
+
+    # --- internals: other divers ----------------------------------------------------------
+    def _follow_others(self, cands: list[Candidate], stamp: float) -> bool:
+        """Keep tracklets of the candidates a confirmed track leaves (outside its gate), and
+        hand the track over to one of them (another diver, or the same diver found again
+        far from where the track waited) when
+
+        * the track has had no measurement for ``switch_after_s`` (its diver stopped
+          kicking, swam off or is hidden), or
+        * the tracklet's evidence (score EMA, absent frames count 0) exceeds
+          ``switch_evidence_ratio`` x the track's (EMA of its measured scores) and it has
+          lasted ``switch_after_s`` (a far stronger, lasting kick: the track holds a
+          fading diver or clutter),
+
+        and the tracklet was detected in at least ``confirm_hits`` frames, one of them now.
+        Returns True when the track switched (it was measured at this stamp)."""
+        cfg = self.cfg
+        tr = self._track
+        if tr is None or not tr.confirmed or cfg.switch_after_s <= 0.0:
+            self._others = []
+            return False
+        measured = tr.t_update == stamp
+        if measured:  # the track's own evidence: its scores when measured (absence is
+            # judged by switch_after_s, not by this comparison)
+            tr.evidence = self._evidence(tr.evidence, tr.t_evidence, stamp, tr.last_score)
+            tr.t_evidence = stamp
+        free = [c for c in cands if id(c) not in self._claimed
+                and not (measured and self._near_track(tr, c))]
+        self._others = [o for o in self._others if stamp - o.t_last <= cfg.predict_timeout]
+        used: set[int] = set()
+        for c in sorted(free, key=lambda c: -float(c.score)):
+            best, best_d = None, math.inf
+            for o in self._others:
+                if id(o) in used:
+                    continue
+                dt = stamp - o.t_last
+                px, py = o.x + o.vx * dt, o.y + o.vy * dt
+                d = math.hypot(float(c.x) - px, float(c.y) - py)
+                if d <= cfg.tracklet_gate_px + 0.5 * cfg.max_speed_px_s * dt and d < best_d:
+                    best, best_d = o, d
+            if best is None:
+                o = _Tracklet(float(c.x), float(c.y), stamp, stamp, c)
+                o.evidence = self._evidence(0.0, stamp - cfg.integration_step_s, stamp,
+                                            float(c.score))
+                self._others.append(o)
+                used.add(id(o))
+                continue
+            dt = stamp - best.t_last
+            if dt > 0.0:
+                a = 1.0 - math.exp(-dt / cfg.velocity_tau_s)
+                best.vx += a * ((float(c.x) - best.x) / dt - best.vx)
+                best.vy += a * ((float(c.y) - best.y) / dt - best.vy)
+                sp = math.hypot(best.vx, best.vy)
+                if sp > cfg.max_speed_px_s:
+                    best.vx, best.vy = (v * cfg.max_speed_px_s / sp for v in (best.vx, best.vy))
+            best.evidence = self._evidence(best.evidence, best.t_last, stamp, float(c.score))
+            best.x, best.y, best.t_last, best.last = float(c.x), float(c.y), stamp, c
+            best.hits += 1
+            used.add(id(best))
+        for o in self._others:
+            if id(o) not in used:
+                o.evidence = self._evidence(o.evidence, o.t_last, stamp, 0.0)
+        self._others.sort(key=lambda o: -o.evidence)
+        del self._others[MAX_TRACKLETS:]
+        # ready: detected now, in confirm_hits frames, and not fading (a remnant of a
+        # detection that has moved on keeps a high EMA while its current score is low)
+        ready = [o for o in self._others if o.t_last == stamp and o.hits >= cfg.confirm_hits
+                 and float(o.last.score) >= 0.5 * o.evidence]
+        if not ready:
+            return False
+        o = ready[0]  # the most evidence
+        stale = stamp - tr.t_update >= cfg.switch_after_s
+        stronger = (cfg.switch_evidence_ratio > 0.0
+                    and stamp - o.t_first >= cfg.switch_after_s
+                    and o.evidence > cfg.switch_evidence_ratio * tr.evidence)
+        if not (stale or stronger):
+            return False
+        self._switch(tr, o, stamp)
+        return True
+
+    def _evidence(self, ev: float, t_prev: float, stamp: float, score: float) -> float:
+        """EMA of the detection score over time (time constant switch_after_s); frames
+        without a detection add 0."""
+        if not math.isfinite(t_prev):
+            return score
+        a = 1.0 - math.exp(-max(stamp - t_prev, 0.0) / max(self.cfg.switch_after_s, 1e-3))
+        return ev + a * (score - ev)
+
+    def _near_track(self, tr: _Track, c: Candidate) -> bool:
+        """Inside the track's gate right after its update (the diver's other fin)."""
+        y = np.array([c.x, c.y], dtype=float) - tr.ukf.x[:2]
+        S = tr.ukf.P[:2, :2] + np.eye(2) * self.cfg.meas_noise_px ** 2
+        try:
+            return float(y @ np.linalg.solve(S, y)) <= self.cfg.gate_chi2
+        except np.linalg.LinAlgError:
+            return False
+
+    def _switch(self, tr: _Track, o: _Tracklet, stamp: float) -> None:
+        """Hand the track over to another diver's tracklet: new filter, velocity and
+        signature from the tracklet (the old diver's signature no longer applies)."""
+        c = o.last
+        tr.ukf = self._new_ukf(c)
+        tr.u = np.array([o.vx, o.vy])
+        tr.u_cov = np.zeros((2, 2))
+        tr.w_cov = np.zeros((2, 2))
+        tr.last_post = tr.ukf.x[:2].copy()
+        tr.heading = self._unit_velocity(c)
+        tr.t_heading = stamp
+        tr.t_update = stamp
+        tr.direction = int(c.direction)
+        tr.signature = Signature()
+        tr.signature.update(c, self.cfg.signature_alpha)
+        tr.evidence, tr.t_evidence, tr.last_score = o.evidence, stamp, float(c.score)
+        tr.lost = False
+        self._others = [q for q in self._others if q is not o]
+        self.last_nis = math.nan
+        self.stats["switches"] += 1
 
     # --- internals: lifecycle and output --------------------------------------------------
     def _state_at(self, tr: _Track | None, tsu: float) -> str:

@@ -441,6 +441,100 @@ def test_reacquisition_outside_the_gate_needs_a_matching_signature():
     assert e.kick_hz == pytest.approx(1.2, abs=0.1)
 
 
+def two_divers(cfg: TrackerConfig, seed: int, a_until: float = 3.0, n: int = 80,
+               b_score: float = 1.0, a_score: float = 1.0):
+    """Diver A (1.2 Hz) is found first and detected until ``a_until`` (then it stops
+    kicking or swims off: no more detections); diver B (1.9 Hz), 370 px away and
+    swimming left at 30 px/s, is detected from 1 s on. Returns the estimates and B."""
+    rng = np.random.default_rng(seed)
+    tr = DiverTracker(cfg, SIZE)
+    pa, pb, vb = np.array([150.0, 240.0]), np.array([520.0, 300.0]), np.array([-30.0, 0.0])
+    ests, bs = [], []
+    for k in range(n):
+        t = k * DT
+        pb = pb + vb * DT
+        cs = []
+        if t < a_until:
+            cs.append(cand(pa, score=a_score, kick=1.2, rng=rng, noise=4.0))
+        if t >= 1.0:
+            cs.append(cand(pb, vb, score=b_score, kick=1.9, rng=rng, noise=4.0))
+        ests.append(tr.step(t, sorted(cs, key=lambda c: -c.score)))
+        bs.append(pb.copy())
+    return tr, ests, bs
+
+
+def test_a_stale_track_hands_over_to_another_divers_tracklet():
+    cfg = cfg_with()
+    for seed in range(3):
+        tr, ests, bs = two_divers(cfg, seed)
+        # A leaves at 3.0 s; after switch_after_s without a measurement the track is on B
+        t_switch = next(e.stamp for e in ests if math.hypot(e.x - bs[round(e.stamp / DT)][0],
+                                                             e.y - bs[round(e.stamp / DT)][1])
+                        < 3 * SIGMA)
+        assert 3.0 + cfg.switch_after_s - DT <= t_switch <= 3.0 + cfg.switch_after_s + 2 * DT
+        assert tr.stats["switches"] == 1
+        assert all(e.state == "tracking" for e in ests if e.stamp >= 0.3)
+        after = [(e, b) for e, b in zip(ests, bs) if e.stamp > t_switch + 0.5]
+        assert all(math.hypot(e.x - b[0], e.y - b[1]) < 3 * SIGMA for e, b in after)
+        assert ests[-1].kick_hz == pytest.approx(1.9, abs=0.1)  # B's signature now
+    # without the hand-over the track waits at A and is lost (B's kick does not match)
+    tr, ests, bs = two_divers(cfg_with(switch_after_s=0.0), 0)
+    assert tr.stats["switches"] == 0 and ests[-1].state == "lost"
+    assert math.hypot(ests[-1].x - 150.0, ests[-1].y - 240.0) < 3 * SIGMA
+
+
+def test_a_far_stronger_lasting_kick_takes_over_a_weak_track():
+    cfg = cfg_with()
+    tr, ests, bs = two_divers(cfg, 1, a_until=99.0, b_score=5.0, a_score=1.0)
+    assert tr.stats["switches"] == 1
+    e, b = ests[-1], bs[-1]
+    assert math.hypot(e.x - b[0], e.y - b[1]) < 3 * SIGMA
+    # B lasts switch_after_s before it may take over
+    first_on_b = next(e.stamp for e, b in zip(ests, bs) if math.hypot(e.x - b[0], e.y - b[1])
+                      < 3 * SIGMA)
+    assert first_on_b >= 1.0 + cfg.switch_after_s - 1e-9
+    # a similar kick never does (the crossing test above: a similar one steals nothing)
+    tr, ests, bs = two_divers(cfg, 1, a_until=99.0, b_score=2.0, a_score=1.0)
+    assert tr.stats["switches"] == 0
+    assert math.hypot(ests[-1].x - 150.0, ests[-1].y - 240.0) < 3 * SIGMA
+    tr, ests, bs = two_divers(cfg_with(switch_evidence_ratio=0.0), 1, a_until=99.0,
+                              b_score=5.0)
+    assert tr.stats["switches"] == 0
+
+
+def test_hand_over_needs_a_confirmed_tracklet_and_skips_a_fading_one():
+    cfg = cfg_with()
+    tr = DiverTracker(cfg, SIZE)
+    t = acquire(tr, kick=1.2, frames=10)
+    rng = np.random.default_rng(5)
+    # no measurement for longer than switch_after_s; another candidate shows up only
+    # every third frame (never confirm_hits frames in a row within predict_timeout)
+    for k in range(1, 40):
+        cs = [cand((500.0, 100.0), kick=1.9, rng=rng, noise=1.0)] if k % 6 == 0 else []
+        e = tr.step(t + k * DT, cs)
+    assert tr.stats["switches"] == 0 and e.state == "lost"
+    # when the track goes stale, a remnant whose score has just fallen below half its
+    # running evidence (a detection that moved on) is passed over for a steady newcomer
+    tr = DiverTracker(cfg, SIZE)
+    acquire(tr, kick=1.2, frames=10)
+    t = 0.9
+    remnant, newcomer = (500.0, 100.0), (200.0, 420.0)
+    stale = 3.0 + cfg.switch_after_s  # the track's last measurement is at 3.0 s
+    while t < 7.0:
+        t += DT
+        score = 8.0 if t < stale - 0.3 else 2.0
+        cs = [cand(remnant, kick=1.9, score=score, rng=rng, noise=1.0)]
+        if t < 3.0:
+            cs.append(cand((320.0, 240.0), kick=1.2, score=4.0, rng=rng, noise=1.0))
+        if t >= stale + 0.05:
+            cs.append(cand(newcomer, kick=1.5, score=6.0, rng=rng, noise=1.0))
+        e = tr.step(t, cs)
+        if t < 3.0 + cfg.switch_after_s - 1e-9:
+            assert tr.stats["switches"] == 0
+    assert tr.stats["switches"] == 1
+    assert math.hypot(e.x - newcomer[0], e.y - newcomer[1]) < 3 * SIGMA
+
+
 # --------------------------------------------------------------------------------------
 # time handling
 # --------------------------------------------------------------------------------------
