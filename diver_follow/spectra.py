@@ -527,6 +527,29 @@ def _shift_sub(src: np.ndarray, fx: float, fy: float, dst: np.ndarray) -> None:
     cv2.filter2D(src, -1, k, dst=dst, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
 
 
+_EGO_JUDGED_SHIFT = 1.5  # px of the half-size image: shifts this large are verified
+
+
+def _shift_explains(prev: np.ndarray, cur: np.ndarray, dx: float, dy: float) -> bool:
+    """Whether a large measured shift really is the frame's: shifting ``cur`` back by it
+    (whole pixels) must align it with ``prev`` at least as well as no shift does (mean
+    absolute difference over the same pixels of ``prev``). On a plain background the
+    phase-correlation peak can belong to a bright bubble sweeping across instead of the
+    camera, a jump of several pixels that the frame does not share. Shifts smaller than
+    ``_EGO_JUDGED_SHIFT`` (the camera's shake) are not judged."""
+    if max(abs(dx), abs(dy)) < _EGO_JUDGED_SHIFT:
+        return True
+    ix, iy = int(round(dx)), int(round(dy))
+    h, w = prev.shape
+    m = max(abs(ix), abs(iy)) + 2
+    if 2 * m + 4 > min(h, w):
+        return False
+    ref = prev[m:h - m, m:w - m]
+    moved = cur[m + iy:h - m + iy, m + ix:w - m + ix]
+    still = cur[m:h - m, m:w - m]
+    return float(np.mean(np.abs(moved - ref))) <= float(np.mean(np.abs(still - ref)))
+
+
 class DirectionalDetector:
     """Sliding-window directional Fourier detector (see the module docstring)."""
 
@@ -704,7 +727,8 @@ class DirectionalDetector:
                                                     self._hann(small.shape[1], small.shape[0]))
                 lim = 0.125 * ww
                 if (resp >= cfg.ego_min_response and math.isfinite(dx) and math.isfinite(dy)
-                        and abs(dx) < lim and abs(dy) < lim):
+                        and abs(dx) < lim and abs(dy) < lim
+                        and _shift_explains(self._prev_red, small, dx, dy)):
                     self._ego += (2.0 * dx, 2.0 * dy)
             self._prev_red = small
         mean = float(red.mean())

@@ -377,6 +377,40 @@ def test_ego_motion_follows_a_camera_pan():
     assert np.all(det._ego == 0)
 
 
+def test_ego_motion_ignores_a_bright_bubble_sweeping_across_open_water():
+    """Generated open-water footage (ocean_diagonal, seed 2, 7.8-9.2 s): an exhaled bubble
+    rises fast across a plain, hazy background and wins the phase-correlation peak, a jump
+    of several pixels per frame the rest of the frame does not share. Accepted, those
+    jumps added up to ~100 working px in 1.4 s (the camera turned < 1 px) and misaligned
+    the whole window, so the diver's kick faded for 3 s. The shift is verified against the
+    frame and refused."""
+    from diver_follow.footage import get_scene
+    from diver_follow.footage.render import World
+    from diver_follow.sources import to_luminance
+
+    world = World(get_scene("ocean_diagonal"), seed=2)
+    world._prev = (7.7, world.scripted_camera(7.7))
+    det = DirectionalDetector()
+    for i in range(78, 93):
+        world.t = i / 10.0
+        det.process(to_luminance(world.render()[0]), world.t)
+    assert np.hypot(*det._ego) < 8.0, det._ego
+
+
+def test_ego_motion_follows_a_fast_pan():
+    """A real pan of several pixels per frame is shared by the whole frame and followed."""
+    sc = Scene(seed=10, bg_std=20.0, size=(W + 400, H))
+    v = 180.0                                              # 4.5 working px per frame
+
+    def pan(t):
+        x0 = int(round(300 - v * (t - T0)))
+        return sc.frame(t)[:, x0:x0 + W]
+    ts = stamps(10, 1.5)
+    det, _ = run(pan, ts)
+    assert det._ego[0] * W / det._geo.work_size[0] == pytest.approx(v * (ts[-1] - ts[0]),
+                                                                      rel=0.08)
+
+
 @pytest.mark.parametrize("fps, drop, kick", [(10, 0.0, 1.5), (15, 0.0, 1.5), (30, 0.0, 1.5),
                                              (10, 0.0, 1.2), (30, 0.0, 1.8), (10, 0.2, 1.5),
                                              (30, 0.2, 1.3)])
