@@ -18,7 +18,8 @@ The detector hands over, once per frame, a ranked list of :class:`Candidate` (be
   re-acquisition in "lost" prefers candidates whose kick spectrum matches the running
   signature of the lost diver (kick frequency and Bhattacharyya coefficient);
 * tracklets of the candidates a confirmed track leaves (other divers, clutter): when the
-  track has had no measurement for ``switch_after_s``, or another tracklet's kick has
+  track has had no measurement (or only ones under half its running score) for
+  ``switch_after_s``, or another tracklet's kick has
   been ``switch_evidence_ratio`` x stronger for that long, the track hands over to the
   best confirmed tracklet (new filter and signature). A diver who stops kicking, swims
   off or is hidden no longer leaves the track waiting for it while another is in view.
@@ -552,6 +553,7 @@ class _Track:
     evidence: float = 0.0   # EMA (time constant switch_after_s) of the measured scores
     t_evidence: float = math.nan
     last_score: float = 0.0
+    t_good: float = math.nan  # last measurement scoring at least half the evidence
 
 
 @dataclass
@@ -958,7 +960,8 @@ class DiverTracker:
         far from where the track waited) when
 
         * the track has had no measurement for ``switch_after_s`` (its diver stopped
-          kicking, swam off or is hidden), or
+          kicking, swam off or is hidden) -- a measurement scoring under half the
+          track's evidence counts as none (a fading remnant of a detection), or
         * the tracklet's evidence (score EMA, absent frames count 0) exceeds
           ``switch_evidence_ratio`` x the track's (EMA of its measured scores) and it has
           lasted ``switch_after_s`` (a far stronger, lasting kick: the track holds a
@@ -974,6 +977,8 @@ class DiverTracker:
         measured = tr.t_update == stamp
         if measured:  # the track's own evidence: its scores when measured (absence is
             # judged by switch_after_s, not by this comparison)
+            if not math.isfinite(tr.t_good) or tr.last_score >= 0.5 * tr.evidence:
+                tr.t_good = stamp
             tr.evidence = self._evidence(tr.evidence, tr.t_evidence, stamp, tr.last_score)
             tr.t_evidence = stamp
         free = [c for c in cands if id(c) not in self._claimed
@@ -1021,7 +1026,7 @@ class DiverTracker:
         if not ready:
             return False
         o = ready[0]  # the most evidence
-        stale = stamp - tr.t_update >= cfg.switch_after_s
+        stale = stamp - min(tr.t_update, tr.t_good) >= cfg.switch_after_s
         stronger = (cfg.switch_evidence_ratio > 0.0
                     and stamp - o.t_first >= cfg.switch_after_s
                     and o.evidence > cfg.switch_evidence_ratio * tr.evidence)
@@ -1063,6 +1068,7 @@ class DiverTracker:
         tr.signature = Signature()
         tr.signature.update(c, self.cfg.signature_alpha)
         tr.evidence, tr.t_evidence, tr.last_score = o.evidence, stamp, float(c.score)
+        tr.t_good = stamp
         tr.lost = False
         self._others = [q for q in self._others if q is not o]
         self.last_nis = math.nan

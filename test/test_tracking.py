@@ -502,6 +502,36 @@ def test_a_far_stronger_lasting_kick_takes_over_a_weak_track():
     assert tr.stats["switches"] == 0
 
 
+def test_a_track_left_on_a_fading_remnant_hands_over():
+    """The tracked diver's detection decays to a remnant (its score below half the
+    track's running evidence: the diver swam on, behind the other, or stopped kicking)
+    while another diver is detected steadily: after switch_after_s of that the track
+    hands over, as if no measurement had come."""
+    cfg = cfg_with()
+    rng = np.random.default_rng(8)
+    tr = DiverTracker(cfg, SIZE)
+    t, drop = 0.0, 3.0
+    for k in range(70):
+        t = k * DT
+        cs = [cand((320.0, 240.0), kick=1.2, score=8.0 if t < drop else 2.0, rng=rng,
+                   noise=1.0)]
+        if t >= 1.0:
+            cs.append(cand((560.0, 100.0), kick=1.9, score=5.0, rng=rng, noise=1.0))
+        e = tr.step(t, cs)
+        if 0.3 <= t < drop - DT + cfg.switch_after_s - 1e-9:  # last good one: drop - DT
+            assert math.hypot(e.x - 320.0, e.y - 240.0) < 3 * SIGMA, t
+    assert tr.stats["switches"] == 1
+    assert math.hypot(e.x - 560.0, e.y - 100.0) < 3 * SIGMA
+    # a track whose own detection keeps its level is kept (no hand-over to a similar one)
+    tr = DiverTracker(cfg, SIZE)
+    for k in range(70):
+        cs = [cand((320.0, 240.0), kick=1.2, score=4.0, rng=rng, noise=1.0),
+              cand((560.0, 100.0), kick=1.9, score=5.0, rng=rng, noise=1.0)]
+        e = tr.step(k * DT, cs if k else cs[:1])
+    assert tr.stats["switches"] == 0
+    assert math.hypot(e.x - 320.0, e.y - 240.0) < 3 * SIGMA
+
+
 def test_hand_over_needs_a_confirmed_tracklet_and_skips_a_fading_one():
     cfg = cfg_with()
     tr = DiverTracker(cfg, SIZE)
