@@ -179,6 +179,10 @@ DETECTOR_PARAMS = [
     ParamSpec("map_hold", 0.15, "map: hysteresis; a peak within one anchor spacing of a "
               "previous frame's detection needs only this fraction of map_threshold (a "
               "diver once found is held through weaker kicks)", "", 0.0, 1.0),
+    ParamSpec("map_centroid_radius", 9.0, "map: a detection's centre is the centroid of the "
+              "pooled kick-band energy within this radius (map pixels) of the map peak (0 = "
+              "the peak): the peak sits on the sweeping fins at the diver's end, the legs and "
+              "the body kicking with them pull the centre toward the diver", "px", 0.0, 50.0),
     ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift by "
               "phase correlation on the reduced image)"),
     ParamSpec("ego_min_response", 0.05, "phase-correlation peak response below which a "
@@ -229,6 +233,7 @@ class DetectorConfig:
     map_threshold: float = 7.0
     map_max_low: float = 0.45
     map_hold: float = 0.15
+    map_centroid_radius: float = 9.0
     ego_motion: bool = True
     ego_min_response: float = 0.05
     ego_max_shift: float = 1.0
@@ -624,6 +629,29 @@ class _Timing:
     s_margin: float          # smallest distance (s) of a moving sample's s from its clip bounds
 
 
+_EGO_JUDGED_SHIFT = 1.5  # px of the half-size image: shifts this large are verified
+
+
+def _shift_explains(prev: np.ndarray, cur: np.ndarray, dx: float, dy: float) -> bool:
+    """Whether a large measured shift really is the frame's: shifting ``cur`` back by it
+    (whole pixels) must align it with ``prev`` at least as well as no shift does (mean
+    absolute difference over the same pixels of ``prev``). On a plain background the
+    phase-correlation peak can belong to a bright bubble sweeping across instead of the
+    camera, a jump of several pixels that the frame does not share. Shifts smaller than
+    ``_EGO_JUDGED_SHIFT`` (the camera's shake) are not judged."""
+    if max(abs(dx), abs(dy)) < _EGO_JUDGED_SHIFT:
+        return True
+    ix, iy = int(round(dx)), int(round(dy))
+    h, w = prev.shape
+    m = max(abs(ix), abs(iy)) + 2
+    if 2 * m + 4 > min(h, w):
+        return False
+    ref = prev[m:h - m, m:w - m]
+    moved = cur[m + iy:h - m + iy, m + ix:w - m + ix]
+    still = cur[m:h - m, m:w - m]
+    return float(np.mean(np.abs(moved - ref))) <= float(np.mean(np.abs(still - ref)))
+
+
 class DirectionalDetector:
     """Sliding-window directional Fourier detector (see the module docstring)."""
 
@@ -839,7 +867,8 @@ class DirectionalDetector:
                                                     self._hann(small.shape[1], small.shape[0]))
                 lim = 0.125 * ww
                 if (resp >= cfg.ego_min_response and math.isfinite(dx) and math.isfinite(dy)
-                        and abs(dx) < lim and abs(dy) < lim):
+                        and abs(dx) < lim and abs(dy) < lim
+                        and _shift_explains(self._prev_red, small, dx, dy)):
                     self._ego += (2.0 * dx, 2.0 * dy)
             self._prev_red = small
         mean = float(red.mean())
@@ -1602,12 +1631,33 @@ class DirectionalDetector:
             k = a * nd + d
             pr.update(k=k, map_score=float(smap[my, mx]), pos=(float(ox[q]), float(oy[q])))
             self._probes[a] = pr
-            self._map_centres[k] = (float(mx), float(my))
+            self._map_centres[k] = self._map_centroid(mx, my)
             self._map_prev.append((mx, my))
             out.append(k)
             if len(out) >= cfg.max_candidates:
                 break
         return np.array(out, np.int32)
+
+    def _map_centroid(self, mx: int, my: int) -> tuple[float, float]:
+        """The centre reported for the map peak (mx, my): the centroid of the pooled
+        kick-band energy within ``map_centroid_radius`` map px of the peak (0 = the peak).
+        The peak sits where the fins sweep, at the diver's end; the energy of the legs and
+        of the body moving with the kick pulls the centroid toward the diver's middle."""
+        r = float(self.cfg.map_centroid_radius)
+        band = self._map_metrics.get("map_band")
+        if r <= 0.0 or band is None:
+            return float(mx), float(my)
+        mh, mw = band.shape
+        ir = int(math.ceil(r))
+        y0, y1 = max(0, my - ir), min(mh, my + ir + 1)
+        x0, x1 = max(0, mx - ir), min(mw, mx + ir + 1)
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        w = np.where((xx - mx) ** 2 + (yy - my) ** 2 <= r * r,
+                     band[y0:y1, x0:x1].astype(np.float64), 0.0)
+        tot = float(w.sum())
+        if not tot > 0.0:
+            return float(mx), float(my)
+        return float((w * xx).sum() / tot), float((w * yy).sum() / tot)
 
     def _persistence_gate(self, passing: np.ndarray, frame_dt: float) -> np.ndarray:
         """Keep operators whose anchor neighbourhood (3x3 anchors) has had a passing

@@ -286,12 +286,35 @@ def test_kicking_patch_localised_by_the_map(d):
 
 @pytest.mark.parametrize("d", MAP_FADED_DIRECTIONS)
 def test_low_band_fade_drops_a_patch_moving_across_its_outline(d):
-    """The documented limit above: without the low-band fade the map finds these."""
-    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0))
+    """The documented limit above: without the low-band fade the map finds these.
+    (Measured with the map peak as the centre, map_centroid_radius 0: the centroid puts
+    the few faded detections left nearer the patch, which this test does not judge.)"""
+    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_centroid_radius=0.0))
     assert found <= 0.35 * n
-    n, found, agree = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_max_low=1.0))
+    n, found, agree = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_max_low=1.0,
+                                                      map_centroid_radius=0.0))
     assert found >= 0.5 * n
     assert agree >= 0.6 * found
+
+
+def test_map_centre_is_pulled_from_the_fin_peak_toward_the_kicking_legs():
+    """A strong kicking part (the fins) with a weaker one beside it (the legs): the map
+    peaks at the outer end of the strong one; the reported centre is the centroid of the
+    kick energy around the peak, so it moves toward the weaker part (the diver's body)."""
+    fin, leg = (150.0, 150.0), (200.0, 150.0)
+    med = {}
+    for radius in (0.0, DetectorConfig().map_centroid_radius):
+        sc = Scene(seed=11).add_patch(fin, size=(18.0, 12.0), contrast=-50.0)
+        sc.add_patch(leg, size=(22.0, 10.0), contrast=-22.0)
+        _, res = run(sc.frame, stamps(10, 4.0), DetectorConfig(map_centroid_radius=radius))
+        xy = [r.centre[best(r)] for r in done(res, SETTLE) if best(r) is not None]
+        assert len(xy) >= 8
+        med[radius] = np.median(xy, axis=0)
+        assert abs(med[radius][1] - fin[1]) < 8.0
+    peak, centre = med[0.0], med[DetectorConfig().map_centroid_radius]
+    assert peak[0] < fin[0] - 5.0          # the peak: the strong part's outer end
+    assert centre[0] > peak[0] + 5.0       # pulled toward the legs ...
+    assert centre[0] < leg[0]              # ... and still on the strong part's side
 
 
 def test_two_patches_give_two_candidates():
@@ -358,6 +381,40 @@ def test_ego_motion_follows_a_camera_pan():
     assert abs(det._ego[1]) < 1.0
     det, _ = run(frame, ts, DetectorConfig(ego_motion=False))
     assert np.all(det._ego == 0)
+
+
+def test_ego_motion_ignores_a_bright_bubble_sweeping_across_open_water():
+    """Generated open-water footage (ocean_diagonal, seed 2, 7.8-9.2 s): an exhaled bubble
+    rises fast across a plain, hazy background and wins the phase-correlation peak, a jump
+    of several pixels per frame the rest of the frame does not share. Accepted, those
+    jumps added up to ~100 working px in 1.4 s (the camera turned < 1 px) and misaligned
+    the whole window, so the diver's kick faded for 3 s. The shift is verified against the
+    frame and refused."""
+    from diver_follow.footage import get_scene
+    from diver_follow.footage.render import World
+    from diver_follow.sources import to_luminance
+
+    world = World(get_scene("ocean_diagonal"), seed=2)
+    world._prev = (7.7, world.scripted_camera(7.7))
+    det = DirectionalDetector()
+    for i in range(78, 93):
+        world.t = i / 10.0
+        det.process(to_luminance(world.render()[0]), world.t)
+    assert np.hypot(*det._ego) < 8.0, det._ego
+
+
+def test_ego_motion_follows_a_fast_pan():
+    """A real pan of several pixels per frame is shared by the whole frame and followed."""
+    sc = Scene(seed=10, bg_std=20.0, size=(W + 400, H))
+    v = 180.0                                              # 4.5 working px per frame
+
+    def pan(t):
+        x0 = int(round(300 - v * (t - T0)))
+        return sc.frame(t)[:, x0:x0 + W]
+    ts = stamps(10, 1.5)
+    det, _ = run(pan, ts)
+    assert det._ego[0] * W / det._geo.work_size[0] == pytest.approx(v * (ts[-1] - ts[0]),
+                                                                      rel=0.08)
 
 
 @pytest.mark.parametrize("fps, drop, kick", [(10, 0.0, 1.5), (15, 0.0, 1.5), (30, 0.0, 1.5),
