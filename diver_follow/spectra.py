@@ -1587,7 +1587,8 @@ class DirectionalDetector:
         with the largest in-band peak x prominence, and the D probes at its position
         replace the operators of the nearest anchor not already used (so the message stays
         self-describing: every point carries its own geometry). The candidate's ``centre``
-        is the map peak and its score the map value."""
+        is the kick-energy centroid around the peak (``_map_centroid``) and its score the
+        map value."""
         cfg, g = self.cfg, self._geo
         self._map_centres = {}
         self._probes = {}
@@ -1612,30 +1613,35 @@ class DirectionalDetector:
             return np.zeros(0, np.int32)
         peaks = peaks[np.argsort(-smap.reshape(-1)[peaks], kind="stable")]
         nd = g.num_dirs
-        out: list[int] = []
-        for pidx in peaks:
+        used = np.zeros(len(g.anchors), bool)
+        chosen = []                      # (mx, my, wx, wy, anchor), best first
+        for pidx in peaks[:cfg.max_candidates]:
             my, mx = divmod(int(pidx), mw)
             wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
-            dist = np.hypot(g.anchors[:, 0] - wx, g.anchors[:, 1] - wy)
-            if self._probes:
-                dist[list(self._probes)] = np.inf
+            dist = np.where(used, np.inf, np.hypot(g.anchors[:, 0] - wx, g.anchors[:, 1] - wy))
             a = int(np.argmin(dist))
             if not np.isfinite(dist[a]):
                 break
-            ox, oy = wx + _PROBE_GRID[0] * f, wy + _PROBE_GRID[1] * f
-            pr = self._probe(ox, oy, timing)
-            best = int(np.argmax(pr["peak"] * pr["prom"]))
-            q, d = divmod(best, nd)
-            rows = slice(q * nd, (q + 1) * nd)
-            pr = {name: v[rows] for name, v in pr.items()}
+            used[a] = True
+            chosen.append((mx, my, wx, wy, a))
+        # every peak's probe grid in one call (one gather, one product)
+        npg = len(_PROBE_GRID[0])
+        ox = np.concatenate([wx + _PROBE_GRID[0] * f for _, _, wx, _, _ in chosen])
+        oy = np.concatenate([wy + _PROBE_GRID[1] * f for _, _, _, wy, _ in chosen])
+        allp = self._probe(ox, oy, timing)
+        merit = (allp["peak"] * allp["prom"]).reshape(len(chosen), npg * nd)
+        out: list[int] = []
+        for i, (mx, my, _, _, a) in enumerate(chosen):
+            q, d = divmod(int(np.argmax(merit[i])), nd)
+            rows = slice((i * npg + q) * nd, (i * npg + q + 1) * nd)
+            pr = {name: v[rows] for name, v in allp.items()}
             k = a * nd + d
-            pr.update(k=k, map_score=float(smap[my, mx]), pos=(float(ox[q]), float(oy[q])))
+            pr.update(k=k, map_score=float(smap[my, mx]),
+                      pos=(float(ox[i * npg + q]), float(oy[i * npg + q])))
             self._probes[a] = pr
             self._map_centres[k] = self._map_centroid(mx, my)
             self._map_prev.append((mx, my))
             out.append(k)
-            if len(out) >= cfg.max_candidates:
-                break
         return np.array(out, np.int32)
 
     def _map_centroid(self, mx: int, my: int) -> tuple[float, float]:
