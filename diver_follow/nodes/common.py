@@ -76,11 +76,48 @@ def replace_timer(node, timer, rate_hz: float, callback):
     return node.create_timer(1.0 / rate_hz, callback)
 
 
+EXECUTOR_ENV = "DIVER_FOLLOW_EXECUTOR"
+EXECUTOR_KINDS = ("events", "single")
+# the longest a node process waits before it looks at signals and the context again
+SPIN_WAKE_S = 0.2
+
+
+def make_executor(context=None, kind: str | None = None):
+    """The executor a node process spins: rclpy's C++ ``EventsExecutor`` where this rclpy
+    has it (Jazzy >= 7.1.4; it waits and dispatches in C++, without the wait set the
+    ``SingleThreadedExecutor`` rebuilds in Python on every wake-up: measured here, a third
+    to a half less CPU per frame in the tracker and servo processes), else the
+    ``SingleThreadedExecutor``.
+
+    ``kind`` (default: the ``DIVER_FOLLOW_EXECUTOR`` environment variable, else ``events``)
+    is ``events`` or ``single``; anything else raises ValueError. Returns (executor, the
+    kind actually used). Caveat: rclpy 7.1.6's EventsExecutor fails (SystemError) on a
+    subscription callback that takes (msg, message_info); the nodes' callbacks take the
+    message only.
+    """
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    kind = (kind or os.environ.get(EXECUTOR_ENV, "") or "events").strip().lower()
+    if kind not in EXECUTOR_KINDS:
+        raise ValueError(f"{EXECUTOR_ENV}: {kind!r} is not one of {', '.join(EXECUTOR_KINDS)}")
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            kind = "single"
+        else:
+            return EventsExecutor(context=context), "events"
+    return SingleThreadedExecutor(context=context), kind
+
+
 def run_node(factory: Callable, args=None) -> int:
     """The Jazzy main() idiom: init, spin, clean shutdown on Ctrl-C or external shutdown.
 
-    A parameter error at start-up (e.g. a wrong-typed YAML value) is printed as one clear
-    line naming the key, and the process exits with status 2 instead of a traceback.
+    The node spins on ``make_executor()``. A parameter error at start-up (e.g. a
+    wrong-typed YAML value) or an unknown ``DIVER_FOLLOW_EXECUTOR`` is printed as one
+    clear line, and the process exits with status 2 instead of a traceback.
     """
     import os
 
@@ -91,16 +128,33 @@ def run_node(factory: Callable, args=None) -> int:
     cv2.setNumThreads(int(os.environ.get("OPENCV_NUM_THREADS", "1")))
     rclpy.init(args=args)
     node = None
+    executor = None
     code = 0
     try:
+        try:
+            executor, _ = make_executor()
+        except ValueError as exc:
+            raise ParamError(str(exc)) from None
         node = factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        # spin_once in a loop, not spin(): the EventsExecutor's spin() waits in C++ and
+        # never returns to Python, so Python's SIGINT/SIGTERM handling (KeyboardInterrupt,
+        # rclpy's shutdown) would not run until the next callback.
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=SPIN_WAKE_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParamError as exc:
         print(f"[FATAL] parameter error: {exc}", file=sys.stderr)
         code = 2
     finally:
+        if executor is not None:
+            if node is not None:
+                try:
+                    executor.remove_node(node)
+                except Exception:  # already gone with a shut-down executor
+                    pass
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

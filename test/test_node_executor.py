@@ -1,0 +1,170 @@
+"""The executor the node processes spin (``nodes.common.make_executor`` / ``run_node``):
+the EventsExecutor where rclpy has it, the SingleThreadedExecutor as the fallback; a clean
+exit (status 0) on SIGINT and SIGTERM with either; timers, live timer replacement and
+subscriptions work on the EventsExecutor."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from diver_follow import demo, wire  # noqa: E402
+from diver_follow.nodes import common  # noqa: E402
+from diver_follow.nodes.common import STREAM_QOS, header_at  # noqa: E402
+from diver_follow.nodes.servo import ServoNode  # noqa: E402
+from diver_follow.nodes.tracker import TrackerNode  # noqa: E402
+
+try:
+    from rclpy.experimental import EventsExecutor  # noqa: F401
+    HAVE_EVENTS = True
+except ImportError:
+    HAVE_EVENTS = False
+
+
+def test_make_executor_kinds(ros_context, monkeypatch):
+    monkeypatch.delenv(common.EXECUTOR_ENV, raising=False)
+    ex, kind = common.make_executor(context=ros_context)
+    try:
+        assert kind == ("events" if HAVE_EVENTS else "single")
+        assert isinstance(ex, SingleThreadedExecutor) == (kind == "single")
+    finally:
+        ex.shutdown()
+    monkeypatch.setenv(common.EXECUTOR_ENV, "single")
+    ex, kind = common.make_executor(context=ros_context)
+    assert kind == "single" and isinstance(ex, SingleThreadedExecutor)
+    ex.shutdown()
+    monkeypatch.setenv(common.EXECUTOR_ENV, "threaded")
+    with pytest.raises(ValueError, match=common.EXECUTOR_ENV):
+        common.make_executor(context=ros_context)
+
+
+def test_make_executor_falls_back_without_events_executor(ros_context, monkeypatch):
+    monkeypatch.delenv(common.EXECUTOR_ENV, raising=False)
+    monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # import -> ImportError
+    ex, kind = common.make_executor(context=ros_context)
+    assert kind == "single" and isinstance(ex, SingleThreadedExecutor)
+    ex.shutdown()
+
+
+@pytest.mark.skipif(not HAVE_EVENTS, reason="this rclpy has no EventsExecutor")
+def test_events_executor_runs_subscriptions_timers_and_replaced_timers(ros_context):
+    ex, kind = common.make_executor(context=ros_context, kind="events")
+    assert kind == "events"
+    trk = TrackerNode(context=ros_context,
+                      parameter_overrides=[Parameter("publish_rate", value=50.0)])
+    srv = ServoNode(context=ros_context, parameter_overrides=[
+        Parameter("enabled_at_start", value=True), Parameter("stale_timeout", value=0.3),
+        Parameter("ramp_down_time", value=0.2), Parameter("rate", value=50.0)])
+    io = Node("executor_test_io", context=ros_context)
+    cmds = []
+    io.create_subscription(WrenchStamped, "cmd_thrust", cmds.append, 10)
+    pub = io.create_publisher(DiagnosticArray, "diver/track", STREAM_QOS)
+    for n in (trk, srv, io):
+        ex.add_node(n)
+
+    def spin_until(pred, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not pred():
+            ex.spin_once(timeout_sec=0.01)
+        return pred()
+
+    try:
+        assert spin_until(lambda: pub.get_subscription_count() > 0, 10)
+        t0 = srv.get_clock().now().nanoseconds * 1e-9
+        vals = dict(x=600.0, y=288.0, cov_xx=4.0, cov_xy=0.0, cov_yy=4.0, vx=0.0, vy=0.0,
+                    confidence=0.9, kick_hz=1.5, direction=3, coasting=False,
+                    time_since_update=0.0, image_w=768.0, image_h=576.0,
+                    range_proxy=math.nan)
+        for k in range(5):
+            pub.publish(wire.encode_track(vals, "tracking", header_at(t0 + 0.05 * k, "cam")))
+            spin_until(lambda: False, 0.05)
+        # subscription answered at once, with the estimate's stamp
+        assert spin_until(lambda: any(c.header.frame_id == "base_link"
+                                      and wire.stamp_to_sec(c.header.stamp) >= t0 - 1e-6
+                                      for c in cmds), 5)
+        # the servo's timer (watchdog) keeps commands coming after the estimates stop
+        n_before = len(cmds)
+        assert spin_until(lambda: len(cmds) >= n_before + 3, 5)
+        # a live rate change replaces the tracker's timer; the new one runs
+        old = trk.timer
+        fired = []
+        trk._on_timer = lambda: fired.append(1)
+        r = trk.set_parameters([Parameter("publish_rate", value=40.0)])[0]
+        assert r.successful and trk.timer is not old
+        assert old not in list(trk.timers)
+        assert spin_until(lambda: len(fired) >= 3, 5)
+    finally:
+        for n in (trk, srv, io):
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+
+
+def _wait_ready(p, log, timeout=60.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if "ready:" in log.read_text():
+            return True
+        if p.poll() is not None:
+            return False
+        time.sleep(0.1)
+    return False
+
+
+KINDS = ["single"] + (["events"] if HAVE_EVENTS else [])
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_node_processes_exit_cleanly_on_sigint_and_sigterm(tmp_path, kind):
+    env = demo.ros_env()
+    env[common.EXECUTOR_ENV] = kind
+    runs = []
+    for node, sig in (("servo", signal.SIGINT), ("tracker", signal.SIGTERM),
+                      ("detector", signal.SIGTERM), ("detector", signal.SIGINT)):
+        log = tmp_path / f"{node}-{sig.name}.log"
+        fh = open(log, "w")
+        p = subprocess.Popen([sys.executable, "-m", f"diver_follow.nodes.{node}"], env=env,
+                             stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        runs.append((node, sig, p, log, fh))
+    try:
+        for node, sig, p, log, _ in runs:
+            assert _wait_ready(p, log), (node, log.read_text()[-2000:])
+        time.sleep(0.5)
+        for node, sig, p, log, _ in runs:
+            p.send_signal(sig)
+        for node, sig, p, log, _ in runs:
+            try:
+                code = p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                code = "hung"
+            assert code == 0, (node, sig.name, kind, code, log.read_text()[-2000:])
+            assert "Traceback" not in log.read_text(), log.read_text()[-2000:]
+    finally:
+        for _, _, p, _, fh in runs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+            fh.close()
+
+
+def test_unknown_executor_kind_is_a_clear_error(tmp_path):
+    env = demo.ros_env()
+    env[common.EXECUTOR_ENV] = "threaded"
+    p = subprocess.run([sys.executable, "-m", "diver_follow.nodes.servo"], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stderr[-2000:]
+    assert common.EXECUTOR_ENV in p.stderr and "Traceback" not in p.stderr
