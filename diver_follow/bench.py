@@ -762,8 +762,18 @@ def _stamp_of_cdr(data: bytes) -> int:
 
 def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None = None,
                 domain_id: int = 77, one_thread_nodes: bool = False) -> dict:
-    """Camera publish -> /diver/spectra, /diver/track, /cmd_thrust arrival through the three
-    node processes (wall clock, this process's perf_counter)."""
+    """Camera publish -> /diver/spectra, /diver/track, /cmd_thrust through the three node
+    processes, wall clock (``time.time_ns``, one clock for this process and DDS).
+
+    Per output message three times are kept: DDS's source timestamp (when the node wrote
+    it), DDS's reception timestamp here, and when this process's callback ran. From them:
+    ``topics`` (camera publish -> callback here, the headline numbers), ``topics_dds``
+    (camera publish -> DDS reception here, without this process's own executor) and
+    ``stage`` (each node's share: detector = spectra written - camera publish, tracker =
+    track written - spectra written, servo = command written - track written, then
+    delivery = command received - written, callback = callback - received). The detector's
+    core time (its /diagnostics ``core_ms_median``) is reported beside, and subtracted in
+    ``minus_core``."""
     import threading
 
     from diver_follow.demo import ros_env, start_nodes, stop_nodes, wait_for
@@ -779,9 +789,10 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
               "ROS_AUTOMATIC_DISCOVERY_RANGE"):
         os.environ[k] = env[k]
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
+
+    from rclpy.executors import SingleThreadedExecutor
 
     from diver_follow.demo import CAMERA
 
@@ -797,20 +808,23 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
     stop = threading.Event()
     out: dict = {"size": "768x576", "encoding": "bgr8", "seconds": seconds,
                  "domain_id": domain_id, "logs": str(log_dir), "rates": {}}
+    ex = None
     try:
         node = rclpy.create_node("diver_follow_bench", context=ctx)
         pub = node.create_publisher(Image, CAMERA, QoSProfile(
             depth=5, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE))
-        arrivals: dict[str, dict[int, float]] = {t: {} for t in topics}
+        # stamp (ns) -> (DDS source timestamp, DDS reception timestamp, callback), ns
+        arrivals: dict[str, dict[int, tuple[int, int, int]]] = {t: {} for t in topics}
         sub_qos = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
                              reliability=ReliabilityPolicy.BEST_EFFORT)
 
         def hook(topic):
             box = arrivals[topic]
 
-            def cb(data):
-                now = time.perf_counter()
-                box.setdefault(_stamp_of_cdr(data), now)
+            def cb(data, info):
+                now = time.time_ns()
+                box.setdefault(_stamp_of_cdr(data), (int(info["source_timestamp"]),
+                                                     int(info["received_timestamp"]), now))
             return cb
 
         import importlib
@@ -837,11 +851,12 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             msgs.append(m)
         procs = start_nodes(env, log_dir, extra={"servo": ["-p", "enabled_at_start:=true"]},
                             sim_time=False)
+        # (not the EventsExecutor: rclpy 7.1.6's fails on callbacks taking MessageInfo)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
 
         def spin():
-            while not stop.is_set():
+            while not stop.is_set() and ctx.ok():
                 ex.spin_once(timeout_sec=0.05)
         th = threading.Thread(target=spin, daemon=True)
         th.start()
@@ -856,7 +871,8 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
         for rate in rates:
             for box in arrivals.values():
                 box.clear()
-            sent: dict[int, float] = {}
+            diag.clear()
+            sent: dict[int, int] = {}
             period = 1.0 / rate
             n = int(round(seconds * rate))
             cpu0 = {name: _cpu_s(p.pid) for name, (p, _) in procs.items()}
@@ -871,14 +887,19 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
                 m = msgs[i % len(msgs)]
                 ns = time.time_ns()
                 m.header.stamp.sec, m.header.stamp.nanosec = ns // 10**9, ns % 10**9
-                sent[ns] = time.perf_counter()
+                sent[ns] = ns
                 pub.publish(m)
+            cpu1 = {name: _cpu_s(p.pid) for name, (p, _) in procs.items()}
             time.sleep(1.5)
-            out["rates"][f"{rate:g}"] = _latency_stats(sent, arrivals, rate)
-            out["rates"][f"{rate:g}"]["node_cpu_ms_per_frame"] = {
-                name: 1e3 * (_cpu_s(p.pid) - cpu0[name]) / n for name, (p, _) in procs.items()}
-            out["rates"][f"{rate:g}"]["node_diagnostics"] = {k: dict(v) for k, v in
-                                                             diag.items()}
+            r = out["rates"][f"{rate:g}"] = _latency_stats(sent, arrivals, rate)
+            r["node_cpu_ms_per_frame"] = {
+                name: 1e3 * (cpu1[name] - cpu0[name]) / n for name, (p, _) in procs.items()}
+            r["node_diagnostics"] = {k: dict(v) for k, v in diag.items()}
+            core = _float(diag.get("detector", {}).get("core_ms_median"))
+            r["detector_core_ms_median"] = core
+            if core is not None:
+                r["minus_core"] = {t: {k: s[k] - core for k in ("median_ms", "p99_ms")}
+                                   for t, s in r["topics"].items()}
             time.sleep(2.5)  # > window_s: the detector starts afresh at the next rate
     finally:
         stop.set()
@@ -888,6 +909,24 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             rclpy.shutdown(context=ctx)
         except Exception:
             pass
+        if ex is not None:
+            try:
+                ex.shutdown()
+            except Exception:
+                pass
+    _print_latency(out, one_thread_nodes)
+    return out
+
+
+def _float(v) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _print_latency(out: dict, one_thread_nodes: bool = False) -> None:
     rows = []
     for rate, r in out["rates"].items():
         for t, label in (("/diver/spectra", "detector"), ("/diver/track", "+ tracker"),
@@ -896,6 +935,14 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             if s:
                 rows.append([rate, label, s["median_ms"], s["p99_ms"], s["max_ms"], s["n"],
                              r["sent"]])
+        s = r["topics_dds"].get("/cmd_thrust")
+        if s:
+            rows.append([rate, "  same, DDS reception", s["median_ms"], s["p99_ms"],
+                         s["max_ms"], s["n"], ""])
+        mc = (r.get("minus_core") or {}).get("/cmd_thrust")
+        if mc:
+            rows.append([rate, "  same, minus core", mc["median_ms"], mc["p99_ms"], "", "",
+                         ""])
         for k, s in r["stage"].items():
             rows.append([rate, f"  stage {k}", s["median_ms"], s["p99_ms"], s["max_ms"],
                          s["n"], ""])
@@ -903,6 +950,10 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
            "header stamp received here, through 3 node processes over Fast DDS (SHM), wall "
            "ms" + (" [1-thread nodes]" if one_thread_nodes else ""),
            ["fps", "path", "median", "p99", "max", "n", "sent"], rows)
+    _say("   stages from DDS source timestamps: detector = spectra written - image published, "
+         "tracker/servo = own output written - input's writing; delivery = command received "
+         "here - written; callback = this process's callback - reception. 'minus core' "
+         "subtracts the detector's own core_ms_median (/diagnostics).")
     for rate, r in out["rates"].items():
         _say(f"   {rate} fps, CPU time per camera frame in each node process (utime+stime): "
              + ", ".join(f"{k} {v:.2f} ms" for k, v in r["node_cpu_ms_per_frame"].items()))
@@ -911,7 +962,6 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             if keep:
                 _say(f"   {rate} fps, /diagnostics {name}: "
                      + ", ".join(f"{k}={v}" for k, v in keep.items()))
-    return out
 
 
 def _cpu_s(pid: int) -> float:
@@ -923,7 +973,10 @@ def _cpu_s(pid: int) -> float:
         return math.nan
 
 
-def _latency_stats(sent, arrivals, rate) -> dict:
+def _latency_stats(sent: dict[int, int], arrivals: dict[str, dict[int, tuple]],
+                   rate: float) -> dict:
+    """``sent``: stamp -> publish time (ns); ``arrivals``: topic -> stamp -> (DDS source
+    timestamp, DDS reception timestamp, callback time), ns. See ``run_latency``."""
     import numpy as np
 
     def st(values):
@@ -931,18 +984,24 @@ def _latency_stats(sent, arrivals, rate) -> dict:
         return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
                 "max_ms": float(a.max()), "n": int(a.size)}
 
-    res: dict = {"rate": rate, "sent": len(sent), "topics": {}, "stage": {}}
+    res: dict = {"rate": rate, "sent": len(sent), "topics": {}, "topics_dds": {}, "stage": {}}
     for t, arr in arrivals.items():
-        lat = [1e3 * (arr[s] - sent[s]) for s in arr if s in sent]
+        lat = [1e-6 * (arr[s][2] - sent[s]) for s in arr if s in sent]
         if lat:
             res["topics"][t] = st(lat)
-    pairs = (("detector", None, "/diver/spectra"), ("tracker", "/diver/spectra", "/diver/track"),
-             ("servo", "/diver/track", "/cmd_thrust"))
-    for name, a, b in pairs:
-        src = sent if a is None else arrivals[a]
-        d = [1e3 * (arrivals[b][s] - src[s]) for s in arrivals[b] if s in src and s in sent]
+            res["topics_dds"][t] = st([1e-6 * (arr[s][1] - sent[s]) for s in arr if s in sent])
+    spectra, track, cmd = (arrivals.get(t, {}) for t in
+                           ("/diver/spectra", "/diver/track", "/cmd_thrust"))
+    parts = {
+        "detector": [(spectra[s][0] - sent[s]) for s in spectra if s in sent],
+        "tracker": [(track[s][0] - spectra[s][0]) for s in track if s in spectra and s in sent],
+        "servo": [(cmd[s][0] - track[s][0]) for s in cmd if s in track and s in sent],
+        "delivery": [(cmd[s][1] - cmd[s][0]) for s in cmd if s in sent],
+        "callback": [(cmd[s][2] - cmd[s][1]) for s in cmd if s in sent],
+    }
+    for name, d in parts.items():
         if d:
-            res["stage"][name] = st(d)
+            res["stage"][name] = st([1e-6 * v for v in d])
     return res
 
 

@@ -61,3 +61,23 @@ def test_pieces_in_process():
     assert f["work_size"] == [64, 48] and _positive(f["floor_ms"])
     assert bench._stamp_of_cdr(b"\x00\x01\x00\x00" + np.array([3, 5], "<i4").tobytes()) \
         == 3 * 10**9 + 5
+
+
+def test_latency_stats_split_adds_up():
+    # stamp -> publish time; per topic stamp -> (DDS source, DDS reception, callback), ns
+    ms = 10**6
+    sent = {s: s for s in (1000 * ms, 2000 * ms, 3000 * ms)}
+    arr = {"/diver/spectra": {}, "/diver/track": {}, "/cmd_thrust": {}}
+    for s in sent:
+        arr["/diver/spectra"][s] = (s + 7 * ms, s + 8 * ms, s + 9 * ms)
+        arr["/diver/track"][s] = (s + 9 * ms, s + 10 * ms, s + 10 * ms)
+        arr["/cmd_thrust"][s] = (s + 11 * ms, s + 12 * ms, s + 14 * ms)
+    del arr["/cmd_thrust"][3000 * ms]  # a lost command
+    r = bench._latency_stats(sent, arr, 30.0)
+    assert r["sent"] == 3 and r["topics"]["/cmd_thrust"]["n"] == 2
+    assert r["topics"]["/cmd_thrust"]["median_ms"] == 14.0
+    assert r["topics_dds"]["/cmd_thrust"]["median_ms"] == 12.0
+    st = {k: v["median_ms"] for k, v in r["stage"].items()}
+    assert st == {"detector": 7.0, "tracker": 2.0, "servo": 2.0, "delivery": 1.0,
+                  "callback": 2.0}
+    assert sum(st.values()) == r["topics"]["/cmd_thrust"]["median_ms"]

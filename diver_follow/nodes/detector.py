@@ -57,7 +57,8 @@ class DetectorNode(Node):
         self.frames_done = 0
         self.dropped = 0
         self.rejected = 0
-        self.proc_ms = collections.deque(maxlen=200)
+        self.proc_ms = collections.deque(maxlen=200)  # frame decode + core + publish
+        self.core_ms = collections.deque(maxlen=200)  # the detector core alone
         self.last_status = "waiting for frames"
         self._said_status = None
         self._source = None  # (encoding, width, height) of the current stream
@@ -151,7 +152,9 @@ class DetectorNode(Node):
                 self.detector.reset()
             self._source = source
             self._last_stamp = stamp
+            tc = time.perf_counter()
             result = self.detector.process(lum, stamp)
+            core_ms = (time.perf_counter() - tc) * 1e3
         if result is None:
             self._say_status("bootstrapping: filling the first window")
             return None
@@ -160,6 +163,7 @@ class DetectorNode(Node):
         self.pub.publish(out)
         self.frames_done += 1
         self.proc_ms.append((time.perf_counter() - t0) * 1e3)
+        self.core_ms.append(core_ms)
         if self.node_params.config.publish_debug_image:
             self._publish_debug(msg, result)
         return result
@@ -192,6 +196,7 @@ class DetectorNode(Node):
 
     def _publish_diagnostics(self):
         ms = np.asarray(self.proc_ms) if self.proc_ms else np.zeros(1)
+        core = np.asarray(self.core_ms) if self.core_ms else np.zeros(1)
         ok = self.last_status == "ok"
         level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
         self.diag_pub.publish(diagnostic(self, "detector", level, self.last_status, {
@@ -201,6 +206,7 @@ class DetectorNode(Node):
             "frames_rejected_malformed": self.rejected,
             "processing_ms_median": f"{float(np.median(ms)):.3f}",
             "processing_ms_max": f"{float(ms.max()):.3f}",
+            "core_ms_median": f"{float(np.median(core)):.3f}",
             "queue_depth": self.node_params.config.queue_depth,
         }))
 
