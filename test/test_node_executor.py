@@ -168,3 +168,12 @@ def test_unknown_executor_kind_is_a_clear_error(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr[-2000:]
     assert common.EXECUTOR_ENV in p.stderr and "Traceback" not in p.stderr
+
+
+def test_malloc_tuning_is_switchable(monkeypatch):
+    monkeypatch.setenv(common.MALLOC_ENV, "0")
+    assert common.keep_large_buffers_mapped() is False
+    monkeypatch.delenv(common.MALLOC_ENV)
+    import platform
+    if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
+        assert common.keep_large_buffers_mapped() is True
