@@ -269,6 +269,67 @@ def test_flood_keeps_latency_bounded_and_counts_drops(ros_context, executor, spi
     assert spin(executor, lambda: det.frames_done > 0, 10)
 
 
+def test_idle_frames_run_in_the_callback_and_a_slow_one_leaves_no_backlog(ros_context,
+                                                                         executor, spin):
+    """An idle detector processes a frame in the subscription callback (the executor's
+    thread); the frames that arrive while that frame is slow are taken from the DDS reader
+    into the queue at once (oldest dropped and counted), and only the newest ones run
+    next, on the worker thread."""
+    import threading
+
+    depth = 2
+    det = DetectorNode(context=ros_context,
+                       parameter_overrides=[Parameter("queue_depth", value=depth)])
+    io = Node("slow_io", context=ros_context)
+    pub = io.create_publisher(Image, "image", CAMERA_QOS)
+    frames = [im.numpy_to_image(kicking_frame(k), "mono8") for k in range(10)]
+    ran: list[tuple[int, str]] = []
+    started, published = threading.Event(), threading.Event()
+    inner = det.process
+
+    def process(msg):
+        k = round((wire.stamp_to_sec(msg.header.stamp) - 1000.0) * FPS)
+        ran.append((k, threading.current_thread().name))
+        if k == 0:  # the slow one: the others are published while it runs
+            started.set()
+            assert published.wait(10)
+            time.sleep(0.3)  # let DDS deliver them to the detector's reader
+        return inner(msg)
+    det.process = process
+    executor.add_node(det)
+    executor.add_node(io)
+    assert spin(executor, lambda: pub.get_subscription_count() > 0, 5)
+
+    def send(k):
+        msg = frames[k]
+        msg.header = header_at(1000.0 + k / FPS, "camera")
+        pub.publish(msg)
+
+    def late_frames():
+        assert started.wait(10)
+        for k in range(1, 6):  # 5 = the camera QoS depth: none lost inside DDS
+            send(k)
+            time.sleep(0.01)
+        published.set()
+    th = threading.Thread(target=late_frames)
+    th.start()
+    send(0)
+    assert spin(executor, lambda: len(ran) >= 1 + depth, 15), ran
+    th.join(5)
+    assert spin(executor, lambda: not det._queue and not det._busy, 10)
+    spin(executor, lambda: False, 0.3)
+    main = threading.current_thread().name
+    assert ran[0] == (0, main), ran  # idle: in the callback, on the executor's thread
+    assert [k for k, _ in ran] == [0, 4, 5], ran  # the newest `depth`, no backlog
+    assert all(name == "detector-worker" for _, name in ran[1:]), ran
+    assert det.dropped == 5 - depth
+    assert det.frames_inline == 1
+    # idle again: the next frame runs in the callback again
+    send(6)
+    assert spin(executor, lambda: len(ran) >= 4, 10), ran
+    assert ran[3] == (6, main) and det.frames_inline == 2
+
+
 # ------------------------------------------------------------------ parameters
 def _bad_values(spec):
     """(value, why) pairs every one of which the node must refuse."""

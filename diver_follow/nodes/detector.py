@@ -1,11 +1,17 @@
 """Node ``detector``: camera frames in, directional Fourier spectra out.
 
 Subscribes ``image`` (sensor_msgs/Image, sensor-data QoS) or, with ``input: compressed``,
-``image/compressed`` (sensor_msgs/CompressedImage). The callback only queues the frame
-(a bounded deque: when full, the OLDEST queued frame is dropped and counted); a worker
-thread runs the pure detector core and publishes ``diver/spectra`` (PointCloud2, layout in
-``diver_follow.wire``) with the source frame's header, optionally ``diver/debug_image``,
-and ``/diagnostics`` once a second.
+``image/compressed`` (sensor_msgs/CompressedImage). Each frame runs the pure detector core
+and is published on ``diver/spectra`` (PointCloud2, layout in ``diver_follow.wire``) with
+the source frame's header, optionally ``diver/debug_image``; ``/diagnostics`` once a
+second.
+
+Where a frame runs: when the detector is idle, at once in the subscription callback (no
+hand-off to another thread: that costs a thread wake-up and GIL contention per frame).
+When it is busy, the callback only queues the frame in a bounded deque (``queue_depth``;
+when full the OLDEST queued frame is dropped and counted) for the worker thread. After a
+frame processed in the callback, the frames that arrived meanwhile are taken from the DDS
+reader into that deque at once, so a slow frame never leaves a backlog behind it either.
 
 A malformed frame (any field that does not add up, an impossible ``nanosec``, or a stamp
 up to ``OUT_OF_ORDER_S`` older than the previous frame's) is skipped and counted in
@@ -52,9 +58,11 @@ class DetectorNode(Node):
         ncfg = self.node_params.config
         self._queue: collections.deque = collections.deque(maxlen=ncfg.queue_depth)
         self._cv = threading.Condition()
+        self._busy = False  # a frame is being processed (in the callback or the worker)
         self._stop = False
         self.frames_in = RateMeter()
         self.frames_done = 0
+        self.frames_inline = 0  # processed in the subscription callback
         self.dropped = 0
         self.rejected = 0
         self.proc_ms = collections.deque(maxlen=200)  # frame decode + core + publish
@@ -108,24 +116,67 @@ class DetectorNode(Node):
     def _on_frame(self, msg):
         self.frames_in.tick()
         with self._cv:
-            if len(self._queue) == self._queue.maxlen:
-                self.dropped += 1
-            self._queue.append(msg)
-            self._cv.notify()
+            if self._busy or self._queue:
+                self._enqueue(msg)
+                return
+            self._busy = True
+        try:
+            self.frames_inline += 1
+            self._process_safely(msg)
+        finally:
+            late = self._take_pending()
+            with self._cv:
+                for m in late:
+                    self._enqueue(m)
+                self._busy = False
+                if self._queue:
+                    self._cv.notify()
+
+    def _enqueue(self, msg):
+        """Queue a frame for the worker (caller holds ``self._cv``): oldest out when full."""
+        if len(self._queue) == self._queue.maxlen:
+            self.dropped += 1
+        self._queue.append(msg)
+        self._cv.notify()
+
+    def _take_pending(self) -> list:
+        """Frames waiting in the DDS reader (they arrived during an in-callback frame),
+        taken now, oldest first, at most the reader's depth."""
+        out = []
+        sub = self.sub
+        try:
+            for _ in range(max(int(CAMERA_QOS.depth), 1)):
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                out.append(taken[0])
+                self.frames_in.tick()
+        except Exception:  # an rclpy without this take, a destroyed subscription: the
+            pass           # executor delivers the rest through the callback as before
+        return out
 
     def _work(self):
         while True:
             with self._cv:
-                while not self._queue and not self._stop:
+                while (self._busy or not self._queue) and not self._stop:
                     self._cv.wait(0.5)
                 if self._stop:
                     return
                 msg = self._queue.popleft()
+                self._busy = True
             try:
-                self.process(msg)
-            except Exception as exc:  # never let one frame take the node down
-                self.get_logger().error(f"frame skipped: unexpected error {exc!r}",
-                                        throttle_duration_sec=2.0)
+                self._process_safely(msg)
+            finally:
+                with self._cv:
+                    self._busy = False
+
+    def _process_safely(self, msg):
+        try:
+            self.process(msg)
+        except Exception as exc:  # never let one frame take the node down
+            self.get_logger().error(f"frame skipped: unexpected error {exc!r}",
+                                    throttle_duration_sec=2.0)
 
     def process(self, msg):
         """Decode one frame, run the core, publish. Returns the result (or None)."""
@@ -202,6 +253,7 @@ class DetectorNode(Node):
         self.diag_pub.publish(diagnostic(self, "detector", level, self.last_status, {
             "input_rate_hz": f"{self.frames_in.rate():.2f}",
             "frames_processed": self.frames_done,
+            "frames_processed_in_callback": self.frames_inline,
             "frames_dropped_queue_full": self.dropped,
             "frames_rejected_malformed": self.rejected,
             "processing_ms_median": f"{float(np.median(ms)):.3f}",
