@@ -70,6 +70,51 @@ def _dtype(n_bins: int) -> np.dtype:
     return np.dtype({"names": names, "formats": formats})
 
 
+# Every column is 4 bytes, so a point is a row of 4-byte words: the scalar fields in
+# SCALAR_FIELDS order (word i = field i), then the amplitude bins. encode/decode work on
+# that (points x words) float32 matrix (and its int32 view for the INT32 columns): a few
+# block copies instead of one strided copy per named field.
+_COL = {name: i for i, (name, _) in enumerate(SCALAR_FIELDS)}
+_AMP = len(SCALAR_FIELDS)
+# columns that must be finite: geometry + score (x .. vy) and frequency axis .. amplitude
+_FINITE_BLOCKS = ((_COL["x"], _COL["vy"] + 1), (_COL["freq0"], None))
+assert all(t == _F32 for _, t in SCALAR_FIELDS[:_COL["direction"]])
+assert [n for n, _ in SCALAR_FIELDS[_COL["direction"]:_COL["band_energy"]]] == [
+    "direction", "rank"]
+assert all(t == _F32 for _, t in SCALAR_FIELDS[_COL["band_energy"]:])
+assert [n for n in _MUST_BE_FINITE] == [n for n, _ in SCALAR_FIELDS[:_COL["vy"] + 1]] + [
+    n for n, _ in SCALAR_FIELDS[_COL["freq0"]:]] + ["amplitude"]
+
+_FIELDS_CACHE: dict = {}
+
+
+def _point_fields(n_bins: int, field_cls) -> list:
+    """The PointField list of the layout for ``n_bins`` (built once per layout; the
+    entries are shared between messages: treat them as read-only)."""
+    key = (n_bins, field_cls)
+    fields = _FIELDS_CACHE.get(key)
+    if fields is None:
+        dt = _dtype(max(n_bins, 1))
+        kinds = dict(SCALAR_FIELDS)
+        fields = tuple(
+            field_cls(name=name, offset=dt.fields[name][1],
+                      datatype=_F32 if name == "amplitude" else kinds[name],
+                      count=n_bins if name == "amplitude" else 1)
+            for name in dt.names)
+        _FIELDS_CACHE[key] = fields
+    return list(fields)
+
+
+def _uniform_step(freqs: np.ndarray) -> float:
+    """The bin spacing of ``freqs`` (WireError unless uniform, as np.allclose(rtol=1e-4,
+    atol=1e-6) of each difference to the first)."""
+    step = float(freqs[1] - freqs[0])
+    d = np.diff(freqs)
+    if not np.all(np.abs(d - step) <= 1e-6 + 1e-4 * abs(step)):
+        raise WireError("freqs: bins are not uniformly spaced")
+    return step
+
+
 def encode_spectra(result, header, msg_cls=None, field_cls=None):
     """A detector result (``spectra.SpectraResult``) as a PointCloud2 with ``header``."""
     if msg_cls is None:
@@ -78,54 +123,38 @@ def encode_spectra(result, header, msg_cls=None, field_cls=None):
         msg_cls, field_cls = PointCloud2, PointField
     freqs = np.asarray(result.freqs, np.float64)
     n_bins = int(freqs.size)
-    if n_bins >= 2:
-        step = float(freqs[1] - freqs[0])
-        if not np.allclose(np.diff(freqs), step, rtol=1e-4, atol=1e-6):
-            raise WireError("freqs: bins are not uniformly spaced")
-    else:
-        step = 0.0
+    step = _uniform_step(freqs) if n_bins >= 2 else 0.0
     f0 = float(freqs[0]) if n_bins else 0.0
     k = int(len(result.direction))
-    dt = _dtype(max(n_bins, 1))
-    rec = np.zeros(k, dtype=dt)
-    centre = np.asarray(result.centre, np.float32).reshape(k, 2)
-    start = np.asarray(result.start, np.float32).reshape(k, 2)
-    end = np.asarray(result.end, np.float32).reshape(k, 2)
-    vel = np.asarray(result.velocity, np.float32).reshape(k, 2)
-    rec["x"], rec["y"] = centre[:, 0], centre[:, 1]
-    rec["z"] = result.score
-    rec["start_x"], rec["start_y"] = start[:, 0], start[:, 1]
-    rec["end_x"], rec["end_y"] = end[:, 0], end[:, 1]
-    rec["vx"], rec["vy"] = vel[:, 0], vel[:, 1]
-    rec["direction"] = result.direction
-    rank = np.full(k, -1, np.int32)
+    words = _AMP + max(n_bins, 1)
+    mat = np.zeros((k, words), "<f4")
+    ints = mat.view("<i4")
+    c = _COL
+    mat[:, c["x"]:c["x"] + 2] = np.asarray(result.centre, np.float32).reshape(k, 2)
+    mat[:, c["z"]] = result.score
+    mat[:, c["start_x"]:c["start_x"] + 2] = np.asarray(result.start, np.float32).reshape(k, 2)
+    mat[:, c["end_x"]:c["end_x"] + 2] = np.asarray(result.end, np.float32).reshape(k, 2)
+    mat[:, c["vx"]:c["vx"] + 2] = np.asarray(result.velocity, np.float32).reshape(k, 2)
+    ints[:, c["direction"]] = result.direction
+    rank = ints[:, c["rank"]]
+    rank[:] = -1
     cands = np.asarray(result.candidates, np.int64)
     rank[cands] = np.arange(cands.size, dtype=np.int32)
-    rec["rank"] = rank
     for name in ("band_energy", "ratio", "similarity", "kick_hz"):
-        rec[name] = getattr(result, name)
-    rec["freq0"], rec["freq_step"] = f0, step
-    rec["frame_rate"] = float(result.frame_rate)
-    rec["image_w"], rec["image_h"] = float(result.image_size[0]), float(result.image_size[1])
+        mat[:, c[name]] = getattr(result, name)
+    mat[:, c["freq0"]:_AMP] = (f0, step, float(result.frame_rate),
+                               float(result.image_size[0]), float(result.image_size[1]))
     if n_bins:
-        rec["amplitude"] = np.asarray(result.amplitude, np.float32).reshape(k, n_bins)
+        mat[:, _AMP:] = np.asarray(result.amplitude, np.float32).reshape(k, n_bins)
     msg = msg_cls()
     msg.header = header
     msg.height, msg.width = 1, k
-    fields = []
-    for name in dt.names:
-        off = dt.fields[name][1]
-        if name == "amplitude":
-            fields.append(field_cls(name=name, offset=off, datatype=_F32, count=n_bins))
-        else:
-            ftype = dict(SCALAR_FIELDS)[name]
-            fields.append(field_cls(name=name, offset=off, datatype=ftype, count=1))
-    msg.fields = fields
+    msg.fields = _point_fields(n_bins, field_cls)
     msg.is_bigendian = False
-    msg.point_step = dt.itemsize
-    msg.row_step = dt.itemsize * k
+    msg.point_step = 4 * words
+    msg.row_step = 4 * words * k
     msg.is_dense = True
-    msg.data = rec.tobytes()
+    msg.data = mat.tobytes()
     return msg
 
 
@@ -156,8 +185,33 @@ def stamp_to_sec(stamp) -> float:
     return float(stamp.sec) + float(stamp.nanosec) * 1e-9
 
 
-def decode_spectra(msg) -> DecodedSpectra:
-    names = {f.name: f for f in msg.fields}
+def _layout_signature(n_bins: int) -> tuple:
+    """(name, offset, datatype, count) of every field, as ``encode_spectra`` writes them."""
+    sig = _SIGNATURES.get(n_bins)
+    if sig is None:
+        dt = _dtype(max(n_bins, 1))
+        kinds = dict(SCALAR_FIELDS)
+        sig = _SIGNATURES[n_bins] = tuple(
+            (name, dt.fields[name][1], _F32 if name == "amplitude" else kinds[name],
+             n_bins if name == "amplitude" else 1) for name in dt.names)
+    return sig
+
+
+_SIGNATURES: dict = {}
+
+
+def _check_fields(msg) -> tuple[int, np.dtype]:
+    """Validate the field table; return (amplitude bins, record dtype)."""
+    fields = msg.fields
+    if len(fields) == _AMP + 1:  # fast path: exactly the table encode_spectra writes
+        amp = fields[_AMP]
+        if amp.name == "amplitude":
+            n_bins = int(amp.count)
+            if 0 <= n_bins <= MAX_BINS and tuple(
+                    (f.name, int(f.offset), int(f.datatype), int(f.count))
+                    for f in fields) == _layout_signature(n_bins):
+                return n_bins, _dtype(max(n_bins, 1))
+    names = {f.name: f for f in fields}
     missing = [n for n, _ in SCALAR_FIELDS if n not in names] + (
         [] if "amplitude" in names else ["amplitude"])
     if missing:
@@ -174,7 +228,6 @@ def decode_spectra(msg) -> DecodedSpectra:
     n_bins = int(names["amplitude"].count)
     if n_bins > MAX_BINS:
         raise WireError(f"fields: amplitude has {n_bins} bins, more than {MAX_BINS}")
-    k = int(msg.width) * int(msg.height)
     dt = _dtype(max(n_bins, 1))
     if int(msg.point_step) != dt.itemsize:
         raise WireError(f"point_step: {msg.point_step}, expected {dt.itemsize} for {n_bins} bins")
@@ -182,40 +235,53 @@ def decode_spectra(msg) -> DecodedSpectra:
         if int(names[name].offset) != dt.fields[name][1]:
             raise WireError(f"fields: {name} at offset {names[name].offset}, expected "
                             f"{dt.fields[name][1]}")
+    return n_bins, dt
+
+
+def decode_spectra(msg) -> DecodedSpectra:
+    n_bins, dt = _check_fields(msg)
+    if msg.is_bigendian:
+        raise WireError("is_bigendian: the layout is little-endian")
+    k = int(msg.width) * int(msg.height)
+    if int(msg.point_step) != dt.itemsize:
+        raise WireError(f"point_step: {msg.point_step}, expected {dt.itemsize} for {n_bins} bins")
     buf = np.frombuffer(msg.data, np.uint8)
     if buf.size != k * dt.itemsize:
         raise WireError(f"data: {buf.size} bytes, expected {k} points x {dt.itemsize}")
-    rec = buf.view(dt)
-    for name in _MUST_BE_FINITE:
-        if not np.all(np.isfinite(rec[name])):
-            raise WireError(f"values: non-finite {name} (the detector never writes one)")
+    mat = buf.view("<f4").reshape(k, dt.itemsize // 4)
+    ints = mat.view("<i4")
+    for lo, hi in _FINITE_BLOCKS:
+        if not np.isfinite(mat[:, lo:hi]).all():
+            rec = buf.view(dt)
+            bad = next(n for n in _MUST_BE_FINITE if not np.all(np.isfinite(rec[n])))
+            raise WireError(f"values: non-finite {bad} (the detector never writes one)")
+    c = _COL
     if k:
-        w, h = float(rec["image_w"][0]), float(rec["image_h"][0])
+        w, h = float(mat[0, c["image_w"]]), float(mat[0, c["image_h"]])
         if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
             raise WireError(f"values: image size {w:g}x{h:g} is not a plausible image")
-        f0, step = float(rec["freq0"][0]), float(rec["freq_step"][0])
-        rate = float(rec["frame_rate"][0])
-        size = (int(rec["image_w"][0]), int(rec["image_h"][0]))
+        f0, step = float(mat[0, c["freq0"]]), float(mat[0, c["freq_step"]])
+        rate = float(mat[0, c["frame_rate"]])
+        size = (int(w), int(h))
     else:
         f0 = step = rate = 0.0
         size = (0, 0)
     freqs = (f0 + step * np.arange(n_bins)).astype(np.float32)
-    rank = rec["rank"]
+    rank = ints[:, c["rank"]]
     order = np.flatnonzero(rank >= 0)
     cands = order[np.argsort(rank[order], kind="stable")].astype(np.int32)
-    amp = rec["amplitude"].reshape(k, n_bins) if n_bins else np.zeros((k, 0), np.float32)
 
-    def pair(a, b):
-        return np.stack([rec[a], rec[b]], axis=1).astype(np.float32)
+    def cols(name, n=1):
+        i = c[name]
+        return np.array(mat[:, i:i + n] if n > 1 else mat[:, i], np.float32)
 
     return DecodedSpectra(
         stamp=stamp_to_sec(msg.header.stamp), image_size=size, freqs=freqs,
-        start=pair("start_x", "start_y"), end=pair("end_x", "end_y"), centre=pair("x", "y"),
-        direction=rec["direction"].astype(np.int32), velocity=pair("vx", "vy"),
-        amplitude=np.array(amp, np.float32), band_energy=rec["band_energy"].copy(),
-        ratio=rec["ratio"].copy(), similarity=rec["similarity"].copy(),
-        kick_hz=rec["kick_hz"].copy(), score=rec["z"].copy(), candidates=cands,
-        frame_rate=rate)
+        start=cols("start_x", 2), end=cols("end_x", 2), centre=cols("x", 2),
+        direction=np.array(ints[:, c["direction"]], np.int32), velocity=cols("vx", 2),
+        amplitude=np.array(mat[:, _AMP:_AMP + n_bins], np.float32),
+        band_energy=cols("band_energy"), ratio=cols("ratio"), similarity=cols("similarity"),
+        kick_hz=cols("kick_hz"), score=cols("z"), candidates=cands, frame_rate=rate)
 
 
 # ---------------------------------------------------------------------------- track

@@ -84,3 +84,76 @@ def test_track_round_trip_and_errors():
     msg.status[0].message = "asleep"
     with pytest.raises(wire.WireError, match="unknown track state"):
         wire.decode_track(msg)
+
+
+def _reference_encode(result):
+    """The layout, spelled out field by field with a structured array (the way the
+    encoder used to write it): the fast encoder must produce the same bytes."""
+    freqs = np.asarray(result.freqs, np.float64)
+    n_bins = int(freqs.size)
+    k = len(result.direction)
+    rec = np.zeros(k, dtype=wire._dtype(max(n_bins, 1)))
+    for dst, src, i in (("x", "centre", 0), ("y", "centre", 1), ("start_x", "start", 0),
+                        ("start_y", "start", 1), ("end_x", "end", 0), ("end_y", "end", 1),
+                        ("vx", "velocity", 0), ("vy", "velocity", 1)):
+        rec[dst] = np.asarray(getattr(result, src), np.float32).reshape(k, 2)[:, i]
+    rec["z"] = result.score
+    rec["direction"] = result.direction
+    rank = np.full(k, -1, np.int32)
+    rank[np.asarray(result.candidates, np.int64)] = np.arange(len(result.candidates))
+    rec["rank"] = rank
+    for name in ("band_energy", "ratio", "similarity", "kick_hz"):
+        rec[name] = getattr(result, name)
+    rec["freq0"] = freqs[0] if n_bins else 0.0
+    rec["freq_step"] = float(freqs[1] - freqs[0]) if n_bins >= 2 else 0.0
+    rec["frame_rate"] = result.frame_rate
+    rec["image_w"], rec["image_h"] = result.image_size
+    if n_bins:
+        rec["amplitude"] = np.asarray(result.amplitude, np.float32).reshape(k, n_bins)
+    return rec
+
+
+@pytest.mark.parametrize("k,f,cands", [(5, 7, (3, 1)), (40, 12, ()), (3, 1, (0,)),
+                                       (0, 7, ()), (6, 0, (2,))])
+def test_spectra_bytes_match_the_field_by_field_layout(k, f, cands):
+    res = fake_result(k=k, f=f, cands=cands)
+    if f == 0:
+        res.amplitude = np.zeros((k, 0))
+    msg = wire.encode_spectra(res, header_at(2.0, "camera"))
+    ref = _reference_encode(res)
+    assert bytes(msg.data) == ref.tobytes()
+    assert msg.point_step == ref.dtype.itemsize and msg.row_step == k * ref.dtype.itemsize
+    assert [(p.name, p.offset, p.datatype, p.count) for p in msg.fields] == [
+        (n, ref.dtype.fields[n][1], dict(wire.SCALAR_FIELDS).get(n, 7),
+         f if n == "amplitude" else 1) for n in ref.dtype.names]
+    out = wire.decode_spectra(msg)
+    np.testing.assert_array_equal(out.centre, np.stack([ref["x"], ref["y"]], 1))
+    np.testing.assert_array_equal(out.start, np.stack([ref["start_x"], ref["start_y"]], 1))
+    np.testing.assert_array_equal(out.end, np.stack([ref["end_x"], ref["end_y"]], 1))
+    np.testing.assert_array_equal(out.velocity, np.stack([ref["vx"], ref["vy"]], 1))
+    np.testing.assert_array_equal(out.direction, ref["direction"])
+    np.testing.assert_array_equal(out.score, ref["z"])
+    for name in ("band_energy", "ratio", "similarity", "kick_hz"):
+        np.testing.assert_array_equal(getattr(out, name), ref[name])
+    assert out.amplitude.shape == (k, f) and out.amplitude.dtype == np.float32
+    if f:
+        np.testing.assert_array_equal(out.amplitude, ref["amplitude"].reshape(k, f))
+    np.testing.assert_array_equal(out.candidates, list(cands))
+    # decoded arrays are the decoder's own (writable, not views of the message buffer)
+    assert out.centre.flags.writeable and out.amplitude.flags.writeable
+
+
+@pytest.mark.parametrize("column", ["x", "vy", "freq0", "image_h", "amplitude"])
+def test_spectra_non_finite_value_is_refused_naming_the_field(column):
+    msg = wire.encode_spectra(fake_result(), header_at(1.0, "camera"))
+    rec = np.frombuffer(bytes(msg.data), wire._dtype(7)).copy()
+    rec[column][2] = np.nan
+    msg.data = rec.tobytes()
+    with pytest.raises(wire.WireError, match=f"non-finite {column} "):
+        wire.decode_spectra(msg)
+    # the per-point measures may be undefined
+    msg2 = wire.encode_spectra(fake_result(), header_at(1.0, "camera"))
+    rec = np.frombuffer(bytes(msg2.data), wire._dtype(7)).copy()
+    rec["similarity"][1] = np.nan
+    msg2.data = rec.tobytes()
+    assert np.isnan(wire.decode_spectra(msg2).similarity[1])
