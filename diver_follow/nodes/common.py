@@ -76,11 +76,85 @@ def replace_timer(node, timer, rate_hz: float, callback):
     return node.create_timer(1.0 / rate_hz, callback)
 
 
+EXECUTOR_ENV = "DIVER_FOLLOW_EXECUTOR"
+EXECUTOR_KINDS = ("events", "single")
+# the longest a node process waits before it looks at signals and the context again
+SPIN_WAKE_S = 0.2
+
+
+def make_executor(context=None, kind: str | None = None):
+    """The executor a node process spins: rclpy's C++ ``EventsExecutor`` where this rclpy
+    has it (Jazzy >= 7.1.4; it waits and dispatches in C++, without the wait set the
+    ``SingleThreadedExecutor`` rebuilds in Python on every wake-up: measured here, a third
+    to a half less CPU per frame in the tracker and servo processes), else the
+    ``SingleThreadedExecutor``.
+
+    ``kind`` (default: the ``DIVER_FOLLOW_EXECUTOR`` environment variable, else ``events``)
+    is ``events`` or ``single``; anything else raises ValueError. Returns (executor, the
+    kind actually used). Caveat: rclpy 7.1.6's EventsExecutor fails (SystemError) on a
+    subscription callback that takes (msg, message_info); the nodes' callbacks take the
+    message only.
+    """
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    kind = (kind or os.environ.get(EXECUTOR_ENV, "") or "events").strip().lower()
+    if kind not in EXECUTOR_KINDS:
+        raise ValueError(f"{EXECUTOR_ENV}: {kind!r} is not one of {', '.join(EXECUTOR_KINDS)}")
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            kind = "single"
+        else:
+            return EventsExecutor(context=context), "events"
+    return SingleThreadedExecutor(context=context), kind
+
+
+# glibc mallopt() parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+MALLOC_ENV = "DIVER_FOLLOW_MALLOC_TUNE"
+
+
+def keep_large_buffers_mapped(mmap_threshold: int = 16 << 20,
+                              trim_threshold: int = 256 << 20) -> bool:
+    """Stop glibc from handing every large buffer back to the kernel.
+
+    A camera frame (1.3 MB for 768x576 bgr8) passes through several buffers of its size
+    per message (the DDS sample, the serialized message, the Python bytes/array). By
+    default glibc serves each from a fresh ``mmap`` and unmaps it on free (or trims the
+    heap top), so every message pays ~300 page faults per buffer and the kernel zeroing
+    them. Measured here on one 768x576 bgr8 stream between two processes: the receiver's
+    CPU per frame 3.3 -> 1.7 ms and publish -> callback 5.2 -> 2.4 ms (median). In the
+    node pipeline the default behaviour is bimodal (it depends on where the buffers land
+    in the heap, so some runs pay it and some do not); with this it does not. With a fixed
+    mmap threshold above the frame size and a high trim threshold the buffers are reused
+    from the heap. The price is that up to ``trim_threshold`` of freed memory per arena
+    stays in the process. Off with ``DIVER_FOLLOW_MALLOC_TUNE=0``; a no-op (False) where
+    there is no glibc ``mallopt``.
+    """
+    import ctypes
+    import os
+
+    if os.environ.get(MALLOC_ENV, "1").strip() == "0":
+        return False
+    try:
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    ok = mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold)) == 1
+    return mallopt(_M_TRIM_THRESHOLD, int(trim_threshold)) == 1 and ok
+
+
 def run_node(factory: Callable, args=None) -> int:
     """The Jazzy main() idiom: init, spin, clean shutdown on Ctrl-C or external shutdown.
 
-    A parameter error at start-up (e.g. a wrong-typed YAML value) is printed as one clear
-    line naming the key, and the process exits with status 2 instead of a traceback.
+    The node spins on ``make_executor()``. A parameter error at start-up (e.g. a
+    wrong-typed YAML value) or an unknown ``DIVER_FOLLOW_EXECUTOR`` is printed as one
+    clear line, and the process exits with status 2 instead of a traceback.
     """
     import os
 
@@ -89,18 +163,36 @@ def run_node(factory: Callable, args=None) -> int:
     from rclpy.executors import ExternalShutdownException
 
     cv2.setNumThreads(int(os.environ.get("OPENCV_NUM_THREADS", "1")))
+    keep_large_buffers_mapped()
     rclpy.init(args=args)
     node = None
+    executor = None
     code = 0
     try:
+        try:
+            executor, _ = make_executor()
+        except ValueError as exc:
+            raise ParamError(str(exc)) from None
         node = factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        # spin_once in a loop, not spin(): the EventsExecutor's spin() waits in C++ and
+        # never returns to Python, so Python's SIGINT/SIGTERM handling (KeyboardInterrupt,
+        # rclpy's shutdown) would not run until the next callback.
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=SPIN_WAKE_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParamError as exc:
         print(f"[FATAL] parameter error: {exc}", file=sys.stderr)
         code = 2
     finally:
+        if executor is not None:
+            if node is not None:
+                try:
+                    executor.remove_node(node)
+                except Exception:  # already gone with a shut-down executor
+                    pass
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
