@@ -1,0 +1,213 @@
+"""Camera ego-motion: the global image shift between consecutive reduced frames.
+
+Pure numpy/OpenCV (no ROS). ``EgoMotion.update(img, exclude)`` takes one small grey frame
+(the detector passes its working image halved, 96x72 for 768x576) and returns how far the
+scene content moved since the previous frame, in that image's pixels, or None when it
+cannot tell.
+
+Why not plain phase correlation (``method="pc"``, the detector's estimate so far)
+---------------------------------------------------------------------------------
+Phase correlation of the whole frame returns the shift of whatever dominates the
+cross-power spectrum. The diver is often the most textured, highest-contrast thing in
+view, and in hazy open water nothing else competes: on the generated scenes it followed
+the crossing diver, a near bright particle or the kicking fins themselves, and against
+the scenes' geometric camera motion (the static background projected with the scripted
+camera) its error over a 2 s window averaged 7.5 working px (seeds 2-5, 8 scene types),
+13 px in pool_across and ocean_diagonal. Under OpenCV 5 its response is 0.6-0.7 even
+for pure noise, so ``min_response`` rejects nothing there.
+
+The estimate here (``method="lk"``): 3.8 px on the same measure
+--------------------------------------------------------------------
+1. Points: the frame is cut into ``grid`` cells; in each, the pixel with the largest
+   minimum eigenvalue of the gradient structure tensor (``cv2.cornerMinEigenVal``, on the
+   float image) is the cell's point, kept only if that eigenvalue reaches ``min_eig``
+   (texture in both directions: no flat haze, no aperture-limited lane-marker edge).
+   One point per cell spreads the votes over the frame, so a diver covers only the few
+   cells it overlaps however textured it is. Points inside ``exclude`` discs (the
+   detector's previous detections) are dropped.
+2. One-way pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``, ``win`` x ``win``,
+   ``levels`` pyramid levels) from the previous frame's points, on 8-bit copies of both
+   frames stretched alike to a grey-level std of about ``STRETCH_SD`` (hazy water has a
+   few grey levels of texture; plain rounding to 8 bits wastes it). Starting from the
+   previous frame's shift made no measurable difference, so it is not done.
+3. Consensus: the flow supported by the most other points (within ``tol`` px in x and
+   in y) wins, and the estimate is the mean of its supporters. The background's points
+   move together; the diver's (legs, fins, body) scatter and move differently, so they
+   lose even as a large minority. (A forward-backward check would double the cost; the
+   consensus rejects the same outliers.) The answer counts when at least ``min_points``
+   points, and ``min_agree`` of those tracked, agree.
+4. Otherwise there is no measurement (None; the detector keeps its offset). In hazy
+   open water the few points that pass are particles, god rays and the diver, so a
+   shift they agree on is noise, and phase correlation there follows the particles and
+   the diver: measured against the geometric motion, "no measurement" was the better
+   guess (the camera moves little within a window). ``fallback="pc"`` uses phase
+   correlation instead, Hann window with Gaussian holes at the ``exclude`` discs, for
+   footage whose only texture is one-directional (lane markers without tile corners).
+
+``last_source`` says which one produced the last answer ("lk", "pc" or "none").
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+import cv2
+import numpy as np
+
+METHODS = ("lk", "pc")
+FALLBACKS = ("none", "pc")
+
+#: radius of the disc left out around each of the previous frame's detections, as a fraction
+#: of the image width (the detection sits on the fins; the diver's body is within about
+#: its length of them)
+EXCLUDE_RADIUS = 0.12
+
+#: the 8-bit copy LK works on is stretched to about this grey-level std (gain 1..8)
+STRETCH_SD = 40.0
+
+
+class EgoMotion:
+    """Frame-to-frame global shift estimator (see the module docstring)."""
+
+    def __init__(self, method: str = "lk", min_response: float = 0.05,
+                 max_shift: float = 0.25, grid: tuple[int, int] = (8, 6), win: int = 9,
+                 levels: int = 1, min_eig: float = 2.0, tol: float = 0.3,
+                 min_points: int = 12, min_agree: float = 0.3, margin: int = 4,
+                 fallback: str = "none", max_exclude: int = 3):
+        if method not in METHODS:
+            raise ValueError(f"method: {method!r} is not one of {', '.join(METHODS)}")
+        if fallback not in FALLBACKS:
+            raise ValueError(f"fallback: {fallback!r} is not one of {', '.join(FALLBACKS)}")
+        self.method = method
+        self.min_response = float(min_response)
+        self.max_shift = float(max_shift)
+        self.grid = (int(grid[0]), int(grid[1]))
+        self.win = int(win)
+        self.levels = int(levels)
+        self.min_eig = float(min_eig)
+        self.tol = float(tol)
+        self.min_points = int(min_points)
+        self.min_agree = float(min_agree)
+        self.margin = int(margin)
+        self.fallback = fallback
+        self.max_exclude = int(max_exclude)
+        self._hann: dict = {}
+        self._cells: dict = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous frame (the next update returns None)."""
+        self._prev: np.ndarray | None = None      # float32 image
+        self._pts: np.ndarray | None = None       # (P, 2) float32 points of the previous frame
+        self._eig: np.ndarray | None = None       # (P,) their min eigenvalues
+        self.last_source = "none"
+
+    # ------------------------------------------------------------------ per frame
+    def update(self, img: np.ndarray, exclude: Iterable = ()) -> tuple[float, float] | None:
+        """Shift (dx, dy) of ``img``'s content against the previous frame's, in img px
+        (content at p in the previous frame is at p + (dx, dy) now); None for the first
+        frame, after a size change, or when nothing could be measured. ``exclude``:
+        (x, y, radius) discs in img px whose content must not count (e.g. the previous
+        frame's detections, best first; the first ``max_exclude`` are used)."""
+        f = np.asarray(img, np.float32)
+        if f.ndim != 2:
+            raise ValueError(f"img must be HxW, got shape {f.shape}")
+        excl = [] if self.method == "pc" else [
+            (float(x), float(y), float(r)) for x, y, r in exclude if r > 0][:self.max_exclude]
+        prev = self._prev
+        out = None
+        self.last_source = "none"
+        if prev is not None and prev.shape == f.shape:
+            if self.method == "lk":
+                out = self._lk(prev, f, excl)
+                if out is not None:
+                    self.last_source = "lk"
+            if out is None and (self.method == "pc" or self.fallback == "pc"):
+                out = self._pc(prev, f, excl)
+                if out is not None:
+                    self.last_source = "pc"
+        self._prev = f
+        if self.method == "lk":
+            self._pts, self._eig = self._points(f)
+            mean, sd = cv2.meanStdDev(f)
+            self._stats = (float(mean[0, 0]), float(sd[0, 0]))
+        return out
+
+    # ------------------------------------------------------------------ helpers
+    def _points(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The best-textured pixel of each grid cell and its min eigenvalue."""
+        nx, ny = self.grid
+        h, w = f.shape
+        m = self.margin
+        cw, ch = (w - 2 * m) // nx, (h - 2 * m) // ny
+        if cw < 1 or ch < 1:
+            return np.zeros((0, 2), np.float32), np.zeros(0)
+        key = (w, h)
+        if key not in self._cells:               # each cell's top-left corner
+            gy, gx = np.divmod(np.arange(nx * ny), nx)
+            self._cells = {key: np.stack([m + gx * cw, m + gy * ch], axis=1)}
+        eig = cv2.cornerMinEigenVal(f, 5)
+        cells = (eig[m:m + ch * ny, m:m + cw * nx].reshape(ny, ch, nx, cw)
+                 .swapaxes(1, 2).reshape(ny * nx, ch * cw))
+        k = cells.argmax(axis=1)
+        ev = cells[np.arange(len(k)), k]
+        yy, xx = np.divmod(k, cw)
+        pts = (self._cells[key] + np.stack([xx, yy], axis=1)).astype(np.float32)
+        return pts, ev
+
+    def _lk(self, prev: np.ndarray, f: np.ndarray, excl: list) -> tuple[float, float] | None:
+        keep = self._eig >= self.min_eig
+        pts = self._pts
+        for x, y, r in excl:
+            keep &= (pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 > r * r
+        n = int(keep.sum())
+        if n < self.min_points:
+            return None
+        # one 8-bit stretch for both frames (brightness constancy holds between them)
+        mp, sp = self._stats
+        mf = float(cv2.mean(f)[0])
+        gain = float(np.clip(STRETCH_SD / max(sp, 1e-3), 1.0, 8.0)) if STRETCH_SD > 0 else 1.0
+        beta = 128.0 - gain * 0.5 * (mp + mf)
+        a8 = cv2.addWeighted(prev, gain, prev, 0.0, beta, dtype=cv2.CV_8U)
+        b8 = cv2.addWeighted(f, gain, f, 0.0, beta, dtype=cv2.CV_8U)
+        p0 = pts[keep].reshape(-1, 1, 2)
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(a8, b8, p0, None, winSize=(self.win, self.win),
+                                             maxLevel=self.levels)
+        d = (p1 - p0).reshape(-1, 2)[st.ravel() == 1]
+        if len(d) < self.min_points:
+            return None
+        x, y = d[:, 0], d[:, 1]
+        tol = self.tol
+        near = (np.abs(x[:, None] - x[None, :]) < tol) & (np.abs(y[:, None] - y[None, :]) < tol)
+        best = int(np.argmax(near.sum(axis=1)))
+        inl = near[best]
+        if inl.sum() < max(self.min_points, self.min_agree * n):
+            return None
+        dx, dy = (float(v) for v in d[inl].mean(axis=0))
+        lim = self.max_shift * f.shape[1]
+        if not (abs(dx) < lim and abs(dy) < lim):       # (False for NaN too)
+            return None
+        return dx, dy
+
+    def _window(self, w: int, h: int) -> np.ndarray:
+        if (w, h) not in self._hann:
+            self._hann[(w, h)] = cv2.createHanningWindow((w, h), cv2.CV_32F)
+        return self._hann[(w, h)]
+
+    def _pc(self, prev: np.ndarray, f: np.ndarray, excl: list) -> tuple[float, float] | None:
+        h, w = f.shape
+        win = self._window(w, h)
+        if excl:
+            win = win.copy()
+            yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+            for x, y, r in excl:
+                win *= 1.0 - np.exp(-0.5 * ((xx - x) ** 2 + (yy - y) ** 2) / max(r, 1.0) ** 2)
+        # OpenCV 4.x phaseCorrelate multiplies its inputs by the window in place (5.x does
+        # not): pass copies so the stored frame stays unwindowed.
+        (dx, dy), resp = cv2.phaseCorrelate(prev.copy(), f.copy(), win)
+        lim = self.max_shift * w
+        if (resp >= self.min_response and math.isfinite(dx) and math.isfinite(dy)
+                and abs(dx) < lim and abs(dy) < lim):
+            return float(dx), float(dy)
+        return None
