@@ -123,9 +123,17 @@ detector:
     #   only this fraction of map_threshold (a diver once found is held through weaker kicks);
     #   range: [0, 1]; default: 0.15
     map_hold: 0.15
-    # compensate the camera's own motion (global image shift by phase correlation on the
-    #   reduced image); default: true
+    # compensate the camera's own motion (global image shift measured on the reduced image, see
+    #   ego_method); default: true
     ego_motion: true
+    # how the camera's shift is measured (egomotion.py): pc = phase correlation of the whole
+    #   frame, which follows the most textured mover (the diver, a near particle, a passing
+    #   object); lk = Lucas-Kanade on the best-textured point of each of 8x6 cells, the shift
+    #   most of them agree on, the previous frame's detections left out, no shift when too few
+    #   agree (haze): half the error against the true camera motion and not pulled by the
+    #   diver, but not the default, because the map then detects a rigid textured object
+    #   crossing the view, which pc hides by following it; one of: lk, pc; default: "pc"
+    ego_method: "pc"
     # phase-correlation peak response below which a frame's shift is taken as zero; range: [0,
     #   1]; default: 0.05
     ego_min_response: 0.05

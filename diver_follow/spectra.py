@@ -34,11 +34,12 @@ flicker or lane markers under a moving camera (DESIGN.md, "Known hard parts"), s
 * Comparison with the rest of the frame: the peak is divided by the median peak of the
   same direction over all anchors (and of all operators); frames are gain-normalised to
   their mean, so a global flicker raises everything alike and never stands out.
-* Ego-motion: the global image shift per frame is measured by phase correlation on the
-  reduced image and the trajectories are sampled in scene-fixed coordinates, so lane
-  markers scrolling under a pan or shake do not oscillate. For the few candidates that
-  pass, a "novelty" test compares the spectrum with the one predicted from the newest
-  frame alone (static texture swept by a moving trajectory) and rejects look-alikes.
+* Ego-motion: the global image shift per frame is measured on the reduced image
+  (egomotion.py, robust to the diver) and the trajectories are sampled in scene-fixed
+  coordinates, so lane markers scrolling under a pan or shake do not oscillate. For the
+  few candidates that pass, a "novelty" test compares the spectrum with the one
+  predicted from the newest frame alone (static texture swept by a moving trajectory)
+  and rejects look-alikes.
 * Reference match, ratio and amplitude floor are gates as well; candidates are local
   maxima over neighbouring anchors (non-max suppression), best first, so two divers give
   two candidates.
@@ -83,6 +84,9 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from diver_follow.egomotion import EXCLUDE_RADIUS as EGO_EXCLUDE_RADIUS
+from diver_follow.egomotion import METHODS as EGO_METHODS
+from diver_follow.egomotion import EgoMotion
 from diver_follow.params import ParamSpec
 
 STATUS_OK = "ok"
@@ -173,8 +177,16 @@ DETECTOR_PARAMS = [
     ParamSpec("map_hold", 0.15, "map: hysteresis; a peak within one anchor spacing of a "
               "previous frame's detection needs only this fraction of map_threshold (a "
               "diver once found is held through weaker kicks)", "", 0.0, 1.0),
-    ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift by "
-              "phase correlation on the reduced image)"),
+    ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift "
+              "measured on the reduced image, see ego_method)"),
+    ParamSpec("ego_method", "pc", "how the camera's shift is measured (egomotion.py): pc = "
+              "phase correlation of the whole frame, which follows the most textured mover "
+              "(the diver, a near particle, a passing object); lk = Lucas-Kanade on the "
+              "best-textured point of each of 8x6 cells, the shift most of them agree on, "
+              "the previous frame's detections left out, no shift when too few agree (haze): "
+              "half the error against the true camera motion and not pulled by the diver, "
+              "but not the default, because the map then detects a rigid textured object "
+              "crossing the view, which pc hides by following it", choices=EGO_METHODS),
     ParamSpec("ego_min_response", 0.05, "phase-correlation peak response below which a "
               "frame's shift is taken as zero", "", 0.0, 1.0),
     ParamSpec("ego_max_shift", 1.0, "largest compensated image shift over one window, as a "
@@ -184,7 +196,7 @@ DETECTOR_PARAMS = [
 # Fields whose change alters geometry, buffers or the meaning of buffered frames: reset.
 _RESET_FIELDS = ("scoring", "map_scale", "analysis_rate_hz", "work_width", "subwindow",
                  "layout", "anchors_x", "anchors_y", "num_angles", "trajectory_lengths",
-                 "window_s", "ego_motion", "ego_max_shift")
+                 "window_s", "ego_motion", "ego_method", "ego_max_shift")
 
 
 @dataclass(frozen=True)
@@ -224,6 +236,7 @@ class DetectorConfig:
     map_max_low: float = 0.45
     map_hold: float = 0.15
     ego_motion: bool = True
+    ego_method: str = "pc"
     ego_min_response: float = 0.05
     ego_max_shift: float = 1.0
 
@@ -233,6 +246,9 @@ class DetectorConfig:
             raise ValueError(f"layout: {self.layout!r} is not one of {', '.join(LAYOUTS)}")
         if self.scoring not in SCORINGS:
             raise ValueError(f"scoring: {self.scoring!r} is not one of {', '.join(SCORINGS)}")
+        if self.ego_method not in EGO_METHODS:
+            raise ValueError(f"ego_method: {self.ego_method!r} is not one of "
+                             f"{', '.join(EGO_METHODS)}")
         if not self.band_lo_hz < self.band_hi_hz:
             raise ValueError(f"band_lo_hz ({self.band_lo_hz:g}) must be below band_hi_hz "
                              f"({self.band_hi_hz:g})")
@@ -550,7 +566,8 @@ class DirectionalDetector:
         self._egoi = None
         self._buf = None
         self._flat = None
-        self._prev_red = None
+        self._egom = EgoMotion(self.cfg.ego_method, self.cfg.ego_min_response)
+        self._ego_exclude: list = []
         self._ego = np.zeros(2)
         self._last_stamp = None
         self._bootstrapped = False
@@ -696,19 +713,12 @@ class DirectionalDetector:
         if red.dtype != np.float32:
             red = red.astype(np.float32)
         if cfg.ego_motion:
-            # phase correlation on the half-size reduced image (cheap; shift x2)
-            small = cv2.pyrDown(red)
-            if self._prev_red is not None and self._prev_red.shape == small.shape:
-                # OpenCV 4.x phaseCorrelate multiplies its inputs by the window in
-                # place (5.x does not): pass copies so the stored frame stays unwindowed
-                # (else the next call correlates a hann^2- against a hann-windowed frame).
-                (dx, dy), resp = cv2.phaseCorrelate(self._prev_red.copy(), small.copy(),
-                                                    self._hann(small.shape[1], small.shape[0]))
-                lim = 0.125 * ww
-                if (resp >= cfg.ego_min_response and math.isfinite(dx) and math.isfinite(dy)
-                        and abs(dx) < lim and abs(dy) < lim):
-                    self._ego += (2.0 * dx, 2.0 * dy)
-            self._prev_red = small
+            # on the half-size reduced image (cheap; shift x2), the previous frame's
+            # detections left out (egomotion.py)
+            self._egom.min_response = cfg.ego_min_response
+            d = self._egom.update(cv2.pyrDown(red), self._ego_exclude)
+            if d is not None:
+                self._ego += (2.0 * d[0], 2.0 * d[1])
         mean = float(red.mean())
         red = red * np.float32(100.0 / mean if mean > 1e-6 else 1.0)
         # Normalised convolution: the Gaussian mean over the part of the window inside the
@@ -748,18 +758,13 @@ class DirectionalDetector:
         t2 = tic()
 
         res = self._analyse(stamp, (fx, fy), tic)
+        # (x, y, r) in half-size px: whatever kicks there must not count as the camera
+        self._ego_exclude = [] if res is None or not cfg.ego_motion else [
+            (x * 0.5 * ww / w, y * 0.5 * ww / w, EGO_EXCLUDE_RADIUS * 0.5 * ww)
+            for x, y in res.centre[res.candidates]]
         t3 = tic()
         self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **self._stage, "total": t3 - t0}
         return res
-
-    _hann_cache: dict = {}
-
-    @classmethod
-    def _hann(cls, w: int, h: int) -> np.ndarray:
-        key = (w, h)
-        if key not in cls._hann_cache:
-            cls._hann_cache[key] = cv2.createHanningWindow((w, h), cv2.CV_32F)
-        return cls._hann_cache[key]
 
     def _timing_grid(self, t: np.ndarray):
         """(rate, M, grid dt, q) from the buffered stamps: the uniform grid runs at the
