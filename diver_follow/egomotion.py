@@ -37,14 +37,22 @@ The estimate here (``method="lk"``): 3.8 px on the same measure
    consensus rejects the same outliers.) The answer counts when at least ``min_points``
    points, and ``min_agree`` of those tracked, agree.
 4. Otherwise there is no measurement (None; the detector keeps its offset). In hazy
-   open water the few points that pass are particles, god rays and the diver, so a
-   shift they agree on is noise, and phase correlation there follows the particles and
-   the diver: measured against the geometric motion, "no measurement" was the better
-   guess (the camera moves little within a window). ``fallback="pc"`` uses phase
+   open water that is most frames (a measurement in 3-7 % of ocean_toward and
+   ocean_diagonal frames, 93-100 % in the pool and kelp scenes): the few points that
+   pass are particles, god rays and the diver, so a shift they agree on is noise, and
+   phase correlation there follows the particles and the diver; measured against the
+   geometric motion, "no measurement" was the better guess (the camera moves little
+   within a window). ``fallback="pc"`` uses phase
    correlation instead, Hann window with Gaussian holes at the ``exclude`` discs, for
    footage whose only texture is one-directional (lane markers without tile corners).
 
-``last_source`` says which one produced the last answer ("lk", "pc" or "none").
+``last_source`` says which one produced the last answer ("lk", "pc" or "none"). Cost
+on the 96x72 image: about 0.2 ms CPU per frame (phase correlation: 0.07 ms).
+
+The detector's default is still ``pc``: its kick map rejects a rigid textured object
+crossing the view only while phase correlation follows that object (with the true camera
+motion such a patch scores above the map threshold), so ``lk`` waits for the detector
+to reject rigid movers on its own.
 """
 
 from __future__ import annotations
