@@ -128,9 +128,17 @@ detector:
     #   at the diver's end, the legs and the body kicking with them pull the centre toward the
     #   diver; unit: px; range: [0, 50]; default: 9.0
     map_centroid_radius: 9.0
-    # compensate the camera's own motion (global image shift by phase correlation on the
-    #   reduced image); default: true
+    # compensate the camera's own motion (global image shift measured on the reduced image, see
+    #   ego_method); default: true
     ego_motion: true
+    # how the camera's shift is measured (egomotion.py): pc = phase correlation of the whole
+    #   frame, which follows the most textured mover (the diver, a near particle, a passing
+    #   object); lk = Lucas-Kanade on the best-textured point of each of 8x6 cells, the shift
+    #   most of them agree on, the previous frame's detections left out, no shift when too few
+    #   agree (haze): half the error against the true camera motion and not pulled by the
+    #   diver, but not the default, because the map then detects a rigid textured object
+    #   crossing the view, which pc hides by following it; one of: lk, pc; default: "pc"
+    ego_method: "pc"
     # phase-correlation peak response below which a frame's shift is taken as zero; range: [0,
     #   1]; default: 0.05
     ego_min_response: 0.05

@@ -34,11 +34,13 @@ flicker or lane markers under a moving camera (DESIGN.md, "Known hard parts"), s
 * Comparison with the rest of the frame: the peak is divided by the median peak of the
   same direction over all anchors (and of all operators); frames are gain-normalised to
   their mean, so a global flicker raises everything alike and never stands out.
-* Ego-motion: the global image shift per frame is measured by phase correlation on the
-  reduced image and the trajectories are sampled in scene-fixed coordinates, so lane
-  markers scrolling under a pan or shake do not oscillate. For the few candidates that
-  pass, a "novelty" test compares the spectrum with the one predicted from the newest
-  frame alone (static texture swept by a moving trajectory) and rejects look-alikes.
+* Ego-motion: the global image shift per frame is measured on the reduced image
+  (egomotion.py: phase correlation by default, a diver-robust Lucas-Kanade consensus
+  with ``ego_method: lk``) and the trajectories are sampled in scene-fixed
+  coordinates, so lane markers scrolling under a pan or shake do not oscillate. For the
+  few candidates that pass, a "novelty" test compares the spectrum with the one
+  predicted from the newest frame alone (static texture swept by a moving trajectory)
+  and rejects look-alikes.
 * Reference match, ratio and amplitude floor are gates as well; candidates are local
   maxima over neighbouring anchors (non-max suppression), best first, so two divers give
   two candidates.
@@ -89,6 +91,9 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from diver_follow.egomotion import EXCLUDE_RADIUS as EGO_EXCLUDE_RADIUS
+from diver_follow.egomotion import METHODS as EGO_METHODS
+from diver_follow.egomotion import EgoMotion
 from diver_follow.params import ParamSpec
 
 STATUS_OK = "ok"
@@ -183,8 +188,16 @@ DETECTOR_PARAMS = [
               "pooled kick-band energy within this radius (map pixels) of the map peak (0 = "
               "the peak): the peak sits on the sweeping fins at the diver's end, the legs and "
               "the body kicking with them pull the centre toward the diver", "px", 0.0, 50.0),
-    ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift by "
-              "phase correlation on the reduced image)"),
+    ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift "
+              "measured on the reduced image, see ego_method)"),
+    ParamSpec("ego_method", "pc", "how the camera's shift is measured (egomotion.py): pc = "
+              "phase correlation of the whole frame, which follows the most textured mover "
+              "(the diver, a near particle, a passing object); lk = Lucas-Kanade on the "
+              "best-textured point of each of 8x6 cells, the shift most of them agree on, "
+              "the previous frame's detections left out, no shift when too few agree (haze): "
+              "half the error against the true camera motion and not pulled by the diver, "
+              "but not the default, because the map then detects a rigid textured object "
+              "crossing the view, which pc hides by following it", choices=EGO_METHODS),
     ParamSpec("ego_min_response", 0.05, "phase-correlation peak response below which a "
               "frame's shift is taken as zero", "", 0.0, 1.0),
     ParamSpec("ego_max_shift", 1.0, "largest compensated image shift over one window, as a "
@@ -194,7 +207,7 @@ DETECTOR_PARAMS = [
 # Fields whose change alters geometry, buffers or the meaning of buffered frames: reset.
 _RESET_FIELDS = ("scoring", "map_scale", "analysis_rate_hz", "work_width", "subwindow",
                  "layout", "anchors_x", "anchors_y", "num_angles", "trajectory_lengths",
-                 "window_s", "ego_motion", "ego_max_shift")
+                 "window_s", "ego_motion", "ego_method", "ego_max_shift")
 
 
 @dataclass(frozen=True)
@@ -235,6 +248,7 @@ class DetectorConfig:
     map_hold: float = 0.15
     map_centroid_radius: float = 9.0
     ego_motion: bool = True
+    ego_method: str = "pc"
     ego_min_response: float = 0.05
     ego_max_shift: float = 1.0
 
@@ -244,6 +258,9 @@ class DetectorConfig:
             raise ValueError(f"layout: {self.layout!r} is not one of {', '.join(LAYOUTS)}")
         if self.scoring not in SCORINGS:
             raise ValueError(f"scoring: {self.scoring!r} is not one of {', '.join(SCORINGS)}")
+        if self.ego_method not in EGO_METHODS:
+            raise ValueError(f"ego_method: {self.ego_method!r} is not one of "
+                             f"{', '.join(EGO_METHODS)}")
         if not self.band_lo_hz < self.band_hi_hz:
             raise ValueError(f"band_lo_hz ({self.band_lo_hz:g}) must be below band_hi_hz "
                              f"({self.band_hi_hz:g})")
@@ -592,20 +609,6 @@ def _as_slice(ix: np.ndarray):
     return ix
 
 
-_PC_IN_PLACE: list = []
-
-
-def _pc_in_place() -> bool:
-    """Whether this OpenCV's phaseCorrelate windows its inputs in place (4.x; probed once)."""
-    if not _PC_IN_PLACE:
-        a = np.arange(64, dtype=np.float32).reshape(8, 8) % 7 + 1
-        b = np.roll(a, 1, axis=1).copy()
-        a0 = a.copy()
-        cv2.phaseCorrelate(a, b, cv2.createHanningWindow((8, 8), cv2.CV_32F))
-        _PC_IN_PLACE.append(not np.array_equal(a, a0))
-    return _PC_IN_PLACE[0]
-
-
 # Frames are gain-normalised to a mean of 100; the operators' ring buffer stores them minus
 # this level. The spectra do not change (the weighted demeaning removes any constant), but
 # the float32 products no longer carry the large common level: smaller rounding errors.
@@ -627,29 +630,6 @@ class _Timing:
     rel0: np.ndarray         # (D, A, N) flat anchor + trajectory offsets (no ego, unclipped)
     margin: float            # smallest distance of a moving sample position from a whole px
     s_margin: float          # smallest distance (s) of a moving sample's s from its clip bounds
-
-
-_EGO_JUDGED_SHIFT = 1.5  # px of the half-size image: shifts this large are verified
-
-
-def _shift_explains(prev: np.ndarray, cur: np.ndarray, dx: float, dy: float) -> bool:
-    """Whether a large measured shift really is the frame's: shifting ``cur`` back by it
-    (whole pixels) must align it with ``prev`` at least as well as no shift does (mean
-    absolute difference over the same pixels of ``prev``). On a plain background the
-    phase-correlation peak can belong to a bright bubble sweeping across instead of the
-    camera, a jump of several pixels that the frame does not share. Shifts smaller than
-    ``_EGO_JUDGED_SHIFT`` (the camera's shake) are not judged."""
-    if max(abs(dx), abs(dy)) < _EGO_JUDGED_SHIFT:
-        return True
-    ix, iy = int(round(dx)), int(round(dy))
-    h, w = prev.shape
-    m = max(abs(ix), abs(iy)) + 2
-    if 2 * m + 4 > min(h, w):
-        return False
-    ref = prev[m:h - m, m:w - m]
-    moved = cur[m + iy:h - m + iy, m + ix:w - m + ix]
-    still = cur[m:h - m, m:w - m]
-    return float(np.mean(np.abs(moved - ref))) <= float(np.mean(np.abs(still - ref)))
 
 
 class DirectionalDetector:
@@ -677,7 +657,8 @@ class DirectionalDetector:
         self._tcache = None     # per-timing tables (see _timing_tables)
         self._dcache = None     # per ego-offset sample indices (see _sample_indices)
         self._mcache = None     # kick-map view mask per ego-offset extent
-        self._prev_red = None
+        self._egom = EgoMotion(self.cfg.ego_method, self.cfg.ego_min_response)
+        self._ego_exclude: list = []
         self._ego = np.zeros(2)
         self._last_stamp = None
         self._bootstrapped = False
@@ -854,23 +835,12 @@ class DirectionalDetector:
         if red.dtype != np.float32:
             red = red.astype(np.float32)
         if cfg.ego_motion:
-            # phase correlation on the half-size reduced image (cheap; shift x2)
-            small = cv2.pyrDown(red)
-            if self._prev_red is not None and self._prev_red.shape == small.shape:
-                # OpenCV 4.x phaseCorrelate multiplies its inputs by the window in
-                # place (5.x does not): there, pass copies so the stored frame stays
-                # unwindowed (else the next call correlates a hann^2- against a
-                # hann-windowed frame).
-                a, b = ((self._prev_red.copy(), small.copy()) if _pc_in_place()
-                        else (self._prev_red, small))
-                (dx, dy), resp = cv2.phaseCorrelate(a, b,
-                                                    self._hann(small.shape[1], small.shape[0]))
-                lim = 0.125 * ww
-                if (resp >= cfg.ego_min_response and math.isfinite(dx) and math.isfinite(dy)
-                        and abs(dx) < lim and abs(dy) < lim
-                        and _shift_explains(self._prev_red, small, dx, dy)):
-                    self._ego += (2.0 * dx, 2.0 * dy)
-            self._prev_red = small
+            # on the half-size reduced image (cheap; shift x2), the previous frame's
+            # detections left out (egomotion.py)
+            self._egom.min_response = cfg.ego_min_response
+            d = self._egom.update(cv2.pyrDown(red), self._ego_exclude)
+            if d is not None:
+                self._ego += (2.0 * d[0], 2.0 * d[1])
         mean = float(red.mean())
         red = red * np.float32(100.0 / mean if mean > 1e-6 else 1.0)
         # Normalised convolution: the Gaussian mean over the part of the window inside the
@@ -915,18 +885,13 @@ class DirectionalDetector:
         t2 = tic()
 
         res = self._analyse(stamp, (fx, fy), tic)
+        # (x, y, r) in half-size px: whatever kicks there must not count as the camera
+        self._ego_exclude = [] if res is None or not cfg.ego_motion else [
+            (x * 0.5 * ww / w, y * 0.5 * ww / w, EGO_EXCLUDE_RADIUS * 0.5 * ww)
+            for x, y in res.centre[res.candidates]]
         t3 = tic()
         self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **self._stage, "total": t3 - t0}
         return res
-
-    _hann_cache: dict = {}
-
-    @classmethod
-    def _hann(cls, w: int, h: int) -> np.ndarray:
-        key = (w, h)
-        if key not in cls._hann_cache:
-            cls._hann_cache[key] = cv2.createHanningWindow((w, h), cv2.CV_32F)
-        return cls._hann_cache[key]
 
     def _timing_grid(self, t: np.ndarray):
         """(rate, M, grid dt, q) from the buffered stamps: the uniform grid runs at the
