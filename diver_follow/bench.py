@@ -35,7 +35,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-BENCH_VENV = ROOT / ".venv-bench"
+# The peers' venv (opencv-contrib): beside the venv running the bench (the repo's .venv ->
+# .venv-bench, git-ignored), else in the user's cache; never inside an installed package.
+BENCH_VENV = Path(os.environ.get("DIVER_FOLLOW_BENCH_VENV") or (
+    Path(sys.prefix).parent / ".venv-bench" if sys.prefix != sys.base_prefix
+    else Path.home() / ".cache" / "diver_follow" / "venv-bench"))
 SIZES = ((320, 240), (640, 480), (768, 576), (1280, 720))
 QUICK_SIZES = ((320, 240), (768, 576))
 ENCODINGS = ("mono8", "bgr8")
@@ -714,8 +718,13 @@ def run_peers(quick: bool = False, names=PEERS) -> dict:
             else:
                 script = tmp / "peers.py"
                 script.write_text(PEER_SCRIPT)
+                # the peer script needs only its own venv's cv2 and numpy: no PYTHONPATH
+                # (an installed diver_follow's site-packages there would shadow the
+                # contrib build's cv2 with the main venv's, which has no trackers)
+                env = one_core_env()
+                env.pop("PYTHONPATH", None)
                 r = subprocess.run([str(py), str(script), str(npz), ",".join(names)],
-                                   capture_output=True, text=True, env=one_core_env())
+                                   capture_output=True, text=True, env=env)
                 if r.returncode == 0:
                     row.update(json.loads(r.stdout.strip().splitlines()[-1]))
                 else:
