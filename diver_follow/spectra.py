@@ -729,7 +729,6 @@ class DirectionalDetector:
     def _alloc(self, cap: int) -> None:
         g = self._geo
         ww, wh = g.work_size
-        self._hp, self._wp = wh, ww
         self._cap = cap
         ones = np.ones((wh, ww), np.float32)
         norm = cv2.GaussianBlur(ones, g.ksize, g.sigma[0], sigmaY=g.sigma[1],
@@ -835,8 +834,8 @@ class DirectionalDetector:
         if red.dtype != np.float32:
             red = red.astype(np.float32)
         if cfg.ego_motion:
-            # on the half-size reduced image (cheap; shift x2), the previous frame's
-            # detections left out (egomotion.py)
+            # on the half-size reduced image (cheap; shift x2); with ego_method lk the
+            # previous frame's detections are left out (egomotion.py)
             self._egom.min_response = cfg.ego_min_response
             d = self._egom.update(cv2.pyrDown(red), self._ego_exclude)
             if d is not None:
@@ -886,8 +885,9 @@ class DirectionalDetector:
 
         res = self._analyse(stamp, (fx, fy), tic)
         # (x, y, r) in half-size px: whatever kicks there must not count as the camera
-        self._ego_exclude = [] if res is None or not cfg.ego_motion else [
-            (x * 0.5 * ww / w, y * 0.5 * ww / w, EGO_EXCLUDE_RADIUS * 0.5 * ww)
+        self._ego_exclude = [] if (res is None or not cfg.ego_motion
+                                   or cfg.ego_method == "pc") else [
+            (x * 0.5 * ww / w, y * 0.5 * wh / h, EGO_EXCLUDE_RADIUS * 0.5 * ww)
             for x, y in res.centre[res.candidates]]
         t3 = tic()
         self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **self._stage, "total": t3 - t0}
@@ -1314,7 +1314,7 @@ class DirectionalDetector:
             score = np.asarray(peak * np.minimum(1.0, prom / max(cfg.min_prominence, eps)),
                                np.float32)
             smap = self._kick_map(masks, resolvable)
-            cands = self._map_candidates(smap, score, resolvable, (freqs, m, dt))
+            cands = self._map_candidates(smap, resolvable, (freqs, m, dt))
             nd = g.num_dirs
             for a, pr in self._probes.items():   # the probes replace their anchor's rows
                 rows = slice(a * nd, (a + 1) * nd)
@@ -1544,7 +1544,7 @@ class DirectionalDetector:
             np.float32)
         return out
 
-    def _map_candidates(self, smap: np.ndarray, op_score: np.ndarray,
+    def _map_candidates(self, smap: np.ndarray,
                         resolvable: bool, timing: tuple) -> np.ndarray:
         """Local maxima of the smoothed map above ``map_threshold``, best first. Each is
         probed with the D direction shapes anchored on a 3x3 grid around the peak

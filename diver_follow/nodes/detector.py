@@ -152,8 +152,11 @@ class DetectorNode(Node):
                     break
                 out.append(taken[0])
                 self.frames_in.tick()
-        except Exception:  # an rclpy without this take, a destroyed subscription: the
-            pass           # executor delivers the rest through the callback as before
+        except Exception as exc:  # an rclpy without this take, a destroyed subscription:
+            # the executor delivers the rest through the callback as before
+            self.get_logger().warning(f"direct take from the camera reader unavailable "
+                                      f"({exc!r}); frames come through the callback",
+                                      once=True)
         return out
 
     def _work(self):
