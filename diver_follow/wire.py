@@ -94,14 +94,9 @@ def _point_fields(n_bins: int, field_cls) -> list:
     key = (n_bins, field_cls)
     fields = _FIELDS_CACHE.get(key)
     if fields is None:
-        dt = _dtype(max(n_bins, 1))
-        kinds = dict(SCALAR_FIELDS)
-        fields = tuple(
-            field_cls(name=name, offset=dt.fields[name][1],
-                      datatype=_F32 if name == "amplitude" else kinds[name],
-                      count=n_bins if name == "amplitude" else 1)
-            for name in dt.names)
-        _FIELDS_CACHE[key] = fields
+        fields = _FIELDS_CACHE[key] = tuple(
+            field_cls(name=name, offset=offset, datatype=datatype, count=count)
+            for name, offset, datatype, count in _layout_signature(n_bins))
     return list(fields)
 
 
