@@ -177,3 +177,61 @@ def test_malloc_tuning_is_switchable(monkeypatch):
     import platform
     if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
         assert common.keep_large_buffers_mapped() is True
+
+
+class _Ctx:
+    def __init__(self):
+        self.valid = True
+
+    def ok(self):
+        return self.valid
+
+
+class _RacingExecutor:
+    """spin_once as the SingleThreadedExecutor behaves when a signal shuts the context down
+    between the loop's ok() check and the wait-set build: rclpy raises RCLError."""
+
+    def __init__(self, shut_down_first: bool, after: int = 3):
+        self.context, self.calls = _Ctx(), 0
+        self.shut_down_first, self.after = shut_down_first, after
+
+    def spin_once(self, timeout_sec=None):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        self.calls += 1
+        if self.calls == self.after:
+            if self.shut_down_first:
+                self.context.valid = False
+            raise _rclpy.RCLError("Failed to create wait set: the given context is not valid, "
+                                  "either rcl_init() was not called or rcl_shutdown() was called.")
+
+
+def test_spin_ends_quietly_when_a_signal_races_the_wait_set():
+    ex = _RacingExecutor(shut_down_first=True)
+    common.spin_until_shutdown(ex)  # no exception: it is the shutdown
+    assert ex.calls == 3
+
+
+def test_spin_reraises_a_runtime_error_while_the_context_is_valid():
+    ex = _RacingExecutor(shut_down_first=False)
+    with pytest.raises(RuntimeError, match="wait set"):
+        common.spin_until_shutdown(ex)
+    assert ex.calls == 3 and ex.context.ok()
+
+
+def test_spin_stops_on_a_real_shutdown(ros_context):
+    node = Node("spin_stop_probe", context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    fired = []
+
+    def stop():
+        fired.append(1)
+        ros_context.try_shutdown()
+
+    node.create_timer(0.01, stop)
+    try:
+        common.spin_until_shutdown(ex)  # returns (or raises the clean-shutdown exception)
+    except Exception as exc:  # noqa: BLE001 - only rclpy's shutdown exceptions are clean
+        from rclpy.executors import ExternalShutdownException, ShutdownException
+        assert isinstance(exc, (ExternalShutdownException, ShutdownException)), exc
+    assert fired and not ros_context.ok()

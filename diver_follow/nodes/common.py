@@ -149,6 +149,29 @@ def keep_large_buffers_mapped(mmap_threshold: int = 16 << 20,
     return mallopt(_M_TRIM_THRESHOLD, int(trim_threshold)) == 1 and ok
 
 
+def spin_until_shutdown(executor) -> None:
+    """Spin ``executor`` until its context is shut down (SIGINT/SIGTERM or rclpy.shutdown).
+
+    spin_once in a loop, not spin(): the EventsExecutor's spin() waits in C++ and never
+    returns to Python, so Python's SIGINT/SIGTERM handling (KeyboardInterrupt, rclpy's
+    shutdown) would not run until the next callback.
+
+    A signal that lands between the context check and the wait-set build makes the
+    SingleThreadedExecutor raise RCLError (a RuntimeError: "the given context is not valid,
+    either rcl_init() was not called or rcl_shutdown() was called"), not
+    ExternalShutdownException. With the context shut down that is the shutdown it says it
+    is, and the loop ends; a RuntimeError while the context is still valid is a real fault
+    and is re-raised.
+    """
+    while executor.context.ok():
+        try:
+            executor.spin_once(timeout_sec=SPIN_WAKE_S)
+        except RuntimeError:
+            if executor.context.ok():
+                raise
+            return
+
+
 def run_node(factory: Callable, args=None) -> int:
     """The Jazzy main() idiom: init, spin, clean shutdown on Ctrl-C or external shutdown.
 
@@ -175,11 +198,7 @@ def run_node(factory: Callable, args=None) -> int:
             raise ParamError(str(exc)) from None
         node = factory()
         executor.add_node(node)
-        # spin_once in a loop, not spin(): the EventsExecutor's spin() waits in C++ and
-        # never returns to Python, so Python's SIGINT/SIGTERM handling (KeyboardInterrupt,
-        # rclpy's shutdown) would not run until the next callback.
-        while executor.context.ok():
-            executor.spin_once(timeout_sec=SPIN_WAKE_S)
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParamError as exc:
