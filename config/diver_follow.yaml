@@ -128,6 +128,14 @@ detector:
     #   at the diver's end, the legs and the body kicking with them pull the centre toward the
     #   diver; unit: px; range: [0, 50]; default: 9.0
     map_centroid_radius: 9.0
+    # map: the strongest local maxima of the map without the low-band fade (a target moving
+    #   across the stationary pixels) are probed with the direction shapes each frame; the best
+    #   probe's kick contrast (in-band peak over the operators' median, x prominence, x the
+    #   same low-band fade on the probe's own spectrum) is written into the map before
+    #   smoothing, so a diver swimming along any direction is found where the stationary map
+    #   sees only his passing outline (0 = off: the stationary map alone); range: [0, 32];
+    #   default: 4
+    map_seeds: 4
     # compensate the camera's own motion (global image shift measured on the reduced image, see
     #   ego_method); default: true
     ego_motion: true

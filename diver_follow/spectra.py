@@ -63,9 +63,13 @@ with L = ``map_max_low`` (a rigid object rocking or passing, or parallax of near
 under shake, has a falling 1/f-like spectrum: most energy in the lowest bins). The map is
 smoothed over ``map_tau_s`` in scene-fixed coordinates; local maxima above
 ``map_threshold`` (or ``map_hold`` x it next to a previous detection: hysteresis) are the
-candidates, each reported as the best operator (in-band peak x prominence) of the nearest
-anchor with ``centre`` = the map peak and ``score`` = the map value. Directions still come
-from the operators; the map only decides where.
+candidates. A target moving across the view is seen by the stationary pixels only as its
+outline passing, so the strongest local maxima of the map without the fade
+(``map_seeds``) are probed each frame with the D direction shapes, and the best probe's
+kick contrast is written into the map before the smoothing (``_seed_boost``). Each
+candidate is probed the same way for its direction (``_map_candidates``,
+``_match_direction``); the probes replace the nearest anchor's operators in the result,
+``centre`` is the kick-energy centroid around the peak and ``score`` the map value.
 
 Speed: each frame is reduced, blurred, gain-normalised and written once into a ring buffer
 that holds every pixel's four bilinear taps side by side (16 bytes), so all K x N samples of
@@ -188,6 +192,13 @@ DETECTOR_PARAMS = [
               "pooled kick-band energy within this radius (map pixels) of the map peak (0 = "
               "the peak): the peak sits on the sweeping fins at the diver's end, the legs and "
               "the body kicking with them pull the centre toward the diver", "px", 0.0, 50.0),
+    ParamSpec("map_seeds", 4, "map: the strongest local maxima of the map without the "
+              "low-band fade (a target moving across the stationary pixels) are probed with "
+              "the direction shapes each frame; the best probe's kick contrast (in-band peak "
+              "over the operators' median, x prominence, x the same low-band fade on the "
+              "probe's own spectrum) is written into the map before smoothing, so a diver "
+              "swimming along any direction is found where the stationary map sees only his "
+              "passing outline (0 = off: the stationary map alone)", "", 0, 32),
     ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift "
               "measured on the reduced image, see ego_method)"),
     ParamSpec("ego_method", "pc", "how the camera's shift is measured (egomotion.py): pc = "
@@ -247,6 +258,7 @@ class DetectorConfig:
     map_max_low: float = 0.45
     map_hold: float = 0.15
     map_centroid_radius: float = 9.0
+    map_seeds: int = 4
     ego_motion: bool = True
     ego_method: str = "pc"
     ego_min_response: float = 0.05
@@ -356,6 +368,9 @@ _NO_SHIFT = np.iinfo(np.int64).min  # "no shifted copy kept" (see DirectionalDet
 # the right direction won in 12 of the 12 localised directions with the grid, 10 of 12
 # with the peak alone.
 _PROBE_GRID = tuple(np.array(v, float).ravel() for v in np.meshgrid([-2, 0, 2], [-2, 0, 2]))
+# directions whose probe merit is at least this fraction of the best are told apart by
+# _match_direction (0.3 measured best of 0.15-0.7 on the moving-patch tests)
+_MATCH_FRACTION = 0.3
 _S_MAX = 1.25  # trajectories are followed back to 1.25 windows (bracketing frames)
 
 
@@ -667,6 +682,7 @@ class DirectionalDetector:
         self._persist = None
         self._map_centres = {}
         self._probes = {}
+        self._seeds: list = []   # this frame's directional seeds: (map x, map y, evidence)
         self._probe_tab = None
         self._map_metrics = {}
         self._map_prev = []
@@ -1313,7 +1329,7 @@ class DirectionalDetector:
         elif cfg.scoring == "map":
             score = np.asarray(peak * np.minimum(1.0, prom / max(cfg.min_prominence, eps)),
                                np.float32)
-            smap = self._kick_map(masks, resolvable)
+            smap = self._kick_map(masks, resolvable, (freqs, m, dt), peak, valid)
             cands = self._map_candidates(smap, resolvable, (freqs, m, dt))
             nd = g.num_dirs
             for a, pr in self._probes.items():   # the probes replace their anchor's rows
@@ -1367,7 +1383,9 @@ class DirectionalDetector:
                 "score": score, "candidates": cands}
 
     # ------------------------------------------------------------------ kick map
-    def _kick_map(self, masks: dict, resolvable: bool) -> np.ndarray:
+    def _kick_map(self, masks: dict, resolvable: bool, timing: tuple | None = None,
+                  op_peak: np.ndarray | None = None,
+                  op_valid: np.ndarray | None = None) -> np.ndarray:
         """The smoothed dense kick score map (map px, newest-image coordinates).
 
         Every map pixel is a stationary operator on the lightly blurred, ego-aligned frames:
@@ -1445,6 +1463,12 @@ class DirectionalDetector:
             lim_low = max(cfg.map_max_low, 1e-6)
             raw *= np.minimum(np.maximum(2.0 * (lim_low - low) / lim_low, 0.0), 1.0)
         raw[off] = 0.0
+        self._seeds = []
+        if cfg.map_seeds > 0 and resolvable and timing is not None and op_peak is not None:
+            unfaded = frac * np.sqrt(contrast)
+            unfaded[off] = 0.0
+            self._seed_boost(raw, unfaded, timing, op_peak, op_valid)
+            raw[off] = 0.0
         self._map_metrics = {"map_band": eb, "map_low": el, "map_all": ea, "map_raw": raw}
         # smoothing in scene-fixed coordinates
         ema = self._map_ema
@@ -1463,6 +1487,72 @@ class DirectionalDetector:
             self._map_prev = [(px - dx, py - dy) for px, py in self._map_prev]
         self._map_ema, self._map_egoi = out, egoi
         return out
+
+    def _seed_boost(self, raw: np.ndarray, unfaded: np.ndarray, timing: tuple,
+                    op_peak: np.ndarray, op_valid: np.ndarray | None) -> None:
+        """Directional evidence for the map (``map_seeds``), written into ``raw`` in place.
+
+        A kicking target that moves across the view is seen by the stationary map pixels
+        only as its outline passing: a step, whose energy lies mostly below the band, so
+        the low-band fade removes it (and at speed little energy is left in the band at
+        all). The strongest local maxima of the map without the fade are where something
+        passes; each is probed with the D direction shapes on the 3x3 probe grid. A probe
+        that follows a kicking target sees its kick through the whole window; one that
+        follows a rigid object sees a steady signal, and the others see a step. The best
+        probe's evidence is
+
+            contrast_p * min(1, prom / min_prominence) * fade(low share of its spectrum),
+            contrast_p = in-band peak / (median in-band peak of the operators + min_amplitude)
+
+        (the combined mode's contrast, on the probe), and ``raw`` is raised to it over a
+        Gaussian blob (sigma = ``map_pool`` + 1 map px) at the seed, before the smoothing in
+        scene-fixed coordinates: a seed must keep its evidence over ``map_tau_s`` to become
+        a peak above ``map_threshold``. Measured (the best seed on the patch of the
+        moving-patch tests, 16 moving directions, 15 frames each): median 8.7, 10th
+        percentile 7.0, least 4.1; at most 6.5 for a rigid textured object crossing the view
+        and at most 3.9 for the other ``NEGATIVES`` of test/test_spectra.py. The margin to a
+        rigid object at the default threshold 7 is thin: the smoothing is what holds it."""
+        cfg = self.cfg
+        mh, mw = unfaded.shape
+        dil = cv2.dilate(unfaded, np.ones((5, 5), np.uint8))
+        peaks = np.flatnonzero((unfaded >= dil) & (unfaded > 0.5))
+        if len(peaks) == 0:
+            return
+        vals = unfaded.reshape(-1)[peaks]
+        peaks = peaks[np.argsort(-vals, kind="stable")[:cfg.map_seeds]]
+        pv = op_peak if op_valid is None else op_peak[op_valid]
+        if len(pv) == 0:
+            return
+        base = float(np.partition(pv, len(pv) // 2)[len(pv) // 2]) + max(cfg.min_amplitude,
+                                                                          1e-6)
+        f = 2 ** (cfg.map_scale - 1)
+        my, mx = np.divmod(peaks, mw)
+        wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
+        npg = len(_PROBE_GRID[0])
+        pr = self._probe((wx[:, None] + _PROBE_GRID[0] * f).ravel(),
+                         (wy[:, None] + _PROBE_GRID[1] * f).ravel(), timing)
+        nd = self._geo.num_dirs
+        merit = pr["merit"].reshape(len(peaks), npg * nd)
+        best = np.argmax(merit, axis=1) + np.arange(len(peaks)) * npg * nd
+        low = pr["low"][best]
+        ev = (pr["peak"][best] / base
+              * np.minimum(1.0, pr["prom"][best] / max(cfg.min_prominence, 1e-6)))
+        if cfg.map_max_low < 1.0:
+            lim_low = max(cfg.map_max_low, 1e-6)
+            ev = ev * np.clip(2.0 * (lim_low - low) / lim_low, 0.0, 1.0)
+        sig = cfg.map_pool + 1.0
+        r = int(math.ceil(2.5 * sig))
+        g1 = np.exp(-0.5 * (np.arange(-r, r + 1) / sig) ** 2)
+        blob = np.outer(g1, g1).astype(np.float32)
+        for x0, y0, v in zip(mx, my, ev):
+            self._seeds.append((int(x0), int(y0), float(v)))
+            if not v > 0.0:
+                continue
+            ya, yb = max(0, y0 - r), min(mh, y0 + r + 1)
+            xa, xb = max(0, x0 - r), min(mw, x0 + r + 1)
+            tile = raw[ya:yb, xa:xb]
+            part = blob[ya - y0 + r:yb - y0 + r, xa - x0 + r:xb - x0 + r]
+            np.maximum(tile, np.float32(v) * part, out=tile)
 
     def _kick_bins(self, masks: dict, nb: int) -> dict:
         """The kick bins (band and harmonic: a slice when contiguous) and the first of them
@@ -1538,11 +1628,25 @@ class DirectionalDetector:
         amp = np.sqrt(x[:, :nb] ** 2 + x[:, nb:] ** 2)
         out = self._metrics(amp, *timing)
         out["amp"] = amp
+        e = amp * amp
+        nlow = int(np.searchsorted(timing[0], self.cfg.band_lo_hz - 1e-9))
+        out["low"] = (e[:, :nlow].sum(axis=1) / (e.sum(axis=1) + np.float32(1e-12))
+                      ).astype(np.float32)
+        out["merit"] = self._probe_merit(out)
         eps = np.float32(1e-6)
         out["op_score"] = np.asarray(
             out["peak"] * np.minimum(1.0, out["prom"] / max(self.cfg.min_prominence, eps)),
             np.float32)
         return out
+
+    @staticmethod
+    def _probe_merit(pr: dict) -> np.ndarray:
+        """How well a probe follows a kicking target: in-band peak x prominence x (1 - the
+        share of its energy below the band)^2. A probe that drifts over the target's outline
+        or texture sees a step (energy below the band); measured on the moving-patch tests,
+        the low-band term takes the right direction from 226 to 249 of 272 frames together
+        with ``_match_direction`` (223 with peak x prominence alone)."""
+        return pr["peak"] * pr["prom"] * (1.0 - pr["low"]) ** 2
 
     def _map_candidates(self, smap: np.ndarray,
                         resolvable: bool, timing: tuple) -> np.ndarray:
@@ -1594,12 +1698,15 @@ class DirectionalDetector:
         ox = np.concatenate([wx + _PROBE_GRID[0] * f for _, _, wx, _, _ in chosen])
         oy = np.concatenate([wy + _PROBE_GRID[1] * f for _, _, _, wy, _ in chosen])
         allp = self._probe(ox, oy, timing)
-        merit = (allp["peak"] * allp["prom"]).reshape(len(chosen), npg * nd)
+        merit = allp["merit"].reshape(len(chosen), npg * nd)
         out: list[int] = []
         for i, (mx, my, _, _, a) in enumerate(chosen):
             q, d = divmod(int(np.argmax(merit[i])), nd)
             rows = slice((i * npg + q) * nd, (i * npg + q + 1) * nd)
             pr = {name: v[rows] for name, v in allp.items()}
+            near = np.flatnonzero(pr["merit"] >= _MATCH_FRACTION * pr["merit"][d])
+            if len(near) > 1:     # several probes see the kick: which motion carries it
+                d = self._match_direction(mx, my, near, float(pr["kick"][d]))
             k = a * nd + d
             pr.update(k=k, map_score=float(smap[my, mx]),
                       pos=(float(ox[i * npg + q]), float(oy[i * npg + q])))
@@ -1608,6 +1715,47 @@ class DirectionalDetector:
             self._map_prev.append((mx, my))
             out.append(k)
         return np.array(out, np.int32)
+
+    def _match_direction(self, mx: int, my: int, dirs: np.ndarray, kick_hz: float) -> int:
+        """Of the directions ``dirs`` (whose probes see the kick about equally well: inside
+        a target larger than the trajectory, several do), the one whose motion best carries
+        the target: the newest ego-aligned map frame around the peak (mx, my) is compared
+        with the frame about a whole number of kick periods older (the kick's phase then
+        matches), displaced along each direction; the smallest squared difference weighted by
+        the pooled kick-band energy wins."""
+        cfg, g = self.cfg, self._geo
+        sl = self._map_in[0]
+        t = self._stamps[sl]
+        ages = float(self._stamps[self._head]) - t
+        amax = float(ages.max())
+        if amax <= 0:
+            return int(dirs[0])
+        if kick_hz > 0 and 1.0 / kick_hz <= amax:
+            per = 1.0 / kick_hz
+            target = per * math.floor(amax / per)
+        else:
+            target = amax
+        j = int(np.argmin(np.abs(ages - target)))
+        age = float(ages[j])
+        new, old = self._mshift[self._head], self._mshift[int(sl[j])]
+        band = self._map_metrics["map_band"]
+        mh, mw = band.shape
+        r = 8
+        y0, y1 = max(0, my - r), min(mh, my + r + 1)
+        x0, x1 = max(0, mx - r), min(mw, mx + r + 1)
+        a = new[y0:y1, x0:x1]
+        w = band[y0:y1, x0:x1]
+        f = 2 ** (cfg.map_scale - 1)
+        size = (x1 - x0, y1 - y0)
+        cx, cy = 0.5 * (x0 + x1 - 1), 0.5 * (y0 + y1 - 1)
+        best, best_e = int(dirs[0]), np.inf
+        for d in dirs:
+            sx, sy = g.disp[int(d)] * (age / cfg.window_s) / f
+            b = cv2.getRectSubPix(old, size, (float(cx - sx), float(cy - sy)))
+            e = float((w * (a - b) ** 2).sum())
+            if e < best_e:
+                best, best_e = int(d), e
+        return best
 
     def _map_centroid(self, mx: int, my: int) -> tuple[float, float]:
         """The centre reported for the map peak (mx, my): the centroid of the pooled

@@ -229,22 +229,18 @@ def near(r, k, xy, tol=(45.0, 30.0)):
 # ring (10 down, 13 up-left) are found in fewer than 30 % of the settled frames (gates
 # flicker as the patch crosses anchors), so they are not asserted there.
 COMBINED_DIRECTIONS = [0, 3, 4, 5, 8, 9, 11, 12, 14, 15, 16]
-# The default map mode localises the patch (map peak), but a 30x15 px patch moving at
-# 19-38 px/s in a 384x288 frame scores ~4 (stationary: ~22), below the default
-# map_threshold 7 tuned on the generated dive footage, so these tests use 3.0. Measured
-# with that threshold (16 settled frames each): found in every frame along these 6
-# directions (the patch is 2:1 wide, so horizontal motion sweeps the fewest pixels).
-# Moving down/up-left/up (fast) or down-right/down/up-left (slow), the stationary map
-# pixels see the outline pass as a step, most of their energy falls below the band and
-# map_max_low fades them out (0-5 of 16 frames; 13-16 of 16 with the fade off). Along
-# 1, 3, 7 (fast diagonals) and 14, 15 the patch stays below 3.0 even without the fade
-# (0 of 16): a known limit of the map mode, not asserted.
-# Where the map localises the patch, the direction comes from probes anchored around the
-# map peak (spectra._probe): measured, the right direction in 14-16 of 16 frames for these
-# 6 (the nearest anchor's own operators: 3-16 of 16, e.g. 3 for 0 = right), and in 10-16
-# of 13-16 found frames for the 6 below with the fade off.
-MAP_DIRECTIONS = [0, 4, 8, 11, 12, 16]
-MAP_FADED_DIRECTIONS = [2, 5, 6, 9, 10, 13]
+# The default map mode, with its directional seeds (``map_seeds``), finds the patch moving
+# along every one of the 17 directions in every settled frame (16 of 16), at the default
+# map_threshold 7. Without the seeds (``map_seeds=0``: the stationary map alone) it finds
+# none of the 16 moving ones at the default threshold and, at threshold 3, only 0-7 of 16
+# along 11 of them: the stationary pixels see the outline pass as a step, whose energy lies
+# below the band (the low-band fade) or, at speed, is too little.
+# Direction: measured, the right direction (velocity within 0.55 of the speed) in 249 of
+# the 272 settled frames; the fewest along the fast diagonals 1 (8 of 16) and 3 (11). The
+# patch (an ellipse 74x37 px whose whole body pulses) is larger than the 19-38 px a
+# trajectory travels, so several probes inside it see the kick; _match_direction tells them
+# apart by which displacement carries the frame a whole number of kick periods back.
+MOVING_DIRECTIONS = [d for d in range(17) if d != 16]
 
 
 def _moving_patch(d, cfg):
@@ -277,24 +273,42 @@ def test_kicking_patch_found_along_each_direction_combined(d):
     assert agree >= 0.6 * found
 
 
-@pytest.mark.parametrize("d", MAP_DIRECTIONS)
-def test_kicking_patch_localised_by_the_map(d):
-    n, found, agree = _moving_patch(d, DetectorConfig(map_threshold=3.0))
-    assert n > 0 and found >= 0.75 * n
-    assert agree >= 0.8 * found
+@pytest.mark.parametrize("d", range(17))
+def test_kicking_patch_found_along_each_direction_by_the_map(d):
+    """The issue's test, with the default configuration: found, and in that direction."""
+    n, found, agree = _moving_patch(d, DetectorConfig())
+    assert n > 0 and found >= 0.9 * n
+    assert agree >= 0.5 * found
 
 
-@pytest.mark.parametrize("d", MAP_FADED_DIRECTIONS)
-def test_low_band_fade_drops_a_patch_moving_across_its_outline(d):
-    """The documented limit above: without the low-band fade the map finds these.
-    (Measured with the map peak as the centre, map_centroid_radius 0: the centroid puts
-    the few faded detections left nearer the patch, which this test does not judge.)"""
-    n, found, _ = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_centroid_radius=0.0))
-    assert found <= 0.35 * n
-    n, found, agree = _moving_patch(d, DetectorConfig(map_threshold=3.0, map_max_low=1.0,
-                                                      map_centroid_radius=0.0))
-    assert found >= 0.5 * n
-    assert agree >= 0.6 * found
+@pytest.mark.parametrize("d", MOVING_DIRECTIONS[::3])
+def test_stationary_map_alone_misses_a_moving_patch(d):
+    """What the directional seeds add: with map_seeds=0 the default threshold finds
+    nothing moving (the limit documented above)."""
+    n, found, _ = _moving_patch(d, DetectorConfig(map_seeds=0))
+    assert n > 0 and found <= 0.1 * n
+
+
+def test_directional_seed_evidence_follows_the_patch():
+    """The seeds' evidence is written into the raw map at the moving patch: its value there
+    reaches the default threshold while the stationary, faded score stays far below."""
+    cfg = DetectorConfig()
+    dirs = direction_set(cfg, W, H)
+    dx = (dirs[2].end[0] - dirs[2].start[0]) * W / cfg.window_s
+    dy = (dirs[2].end[1] - dirs[2].start[1]) * H / cfg.window_s
+    sc = Scene(seed=2).add_patch((W / 2, H / 2 - dy * 2.0), vel=(dx, dy))
+    det = DirectionalDetector(cfg)
+    det0 = DirectionalDetector(dataclasses.replace(cfg, map_seeds=0))
+    for t in stamps(10, 3.5):
+        det.process(sc.frame(t), t)
+        det0.process(sc.frame(t), t)
+    cx, cy = sc.centre(0, t)
+    mh, mw = det.last_metrics["map"].shape
+    x0, y0 = int(cx * mw / W), int(cy * mh / H)
+    win = (slice(max(0, y0 - 8), y0 + 9), slice(max(0, x0 - 12), x0 + 13))
+    assert det._seeds and any(abs(x - x0) <= 12 and abs(y - y0) <= 8 for x, y, _ in det._seeds)
+    assert det.last_metrics["map_raw"][win].max() >= cfg.map_threshold
+    assert det0.last_metrics["map_raw"][win].max() < 0.5 * cfg.map_threshold
 
 
 def test_map_centre_is_pulled_from_the_fin_peak_toward_the_kicking_legs():
