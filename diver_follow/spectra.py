@@ -371,6 +371,10 @@ _PROBE_GRID = tuple(np.array(v, float).ravel() for v in np.meshgrid([-2, 0, 2], 
 # directions whose probe merit is at least this fraction of the best are told apart by
 # _match_direction (0.3 measured best of 0.15-0.7 on the moving-patch tests)
 _MATCH_FRACTION = 0.3
+# the seeds' probe anchors, a plus of five two map px apart: measured on the moving-patch
+# tests, the same finds as the 3x3 grid (16 of 16 along every direction, negatives 0) at
+# 5/9 of its cost (one position alone lost half of direction 7's frames)
+_SEED_GRID = (np.array([0.0, -2.0, 2.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, -2.0, 2.0]))
 _S_MAX = 1.25  # trajectories are followed back to 1.25 windows (bracketing frames)
 
 
@@ -1528,9 +1532,10 @@ class DirectionalDetector:
         f = 2 ** (cfg.map_scale - 1)
         my, mx = np.divmod(peaks, mw)
         wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
-        npg = len(_PROBE_GRID[0])
-        pr = self._probe((wx[:, None] + _PROBE_GRID[0] * f).ravel(),
-                         (wy[:, None] + _PROBE_GRID[1] * f).ravel(), timing)
+        grid = _SEED_GRID
+        npg = len(grid[0])
+        pr = self._probe((wx[:, None] + grid[0] * f).ravel(),
+                         (wy[:, None] + grid[1] * f).ravel(), timing)
         nd = self._geo.num_dirs
         merit = pr["merit"].reshape(len(peaks), npg * nd)
         best = np.argmax(merit, axis=1) + np.arange(len(peaks)) * npg * nd
@@ -1607,32 +1612,86 @@ class DirectionalDetector:
         ww, wh = g.work_size
         sl, lmat, s, de = self._probe_in
         pt = self._probe_tab
-        if pt is None or pt[0] is not self._probe_in:   # this frame's tables, once
-            pt = self._probe_tab = (
-                self._probe_in, g.disp[None, :, None, :] * s[None, None, :, None],
-                de[None, None, :, :], sl.astype(np.int64) * (ww * wh),
-                np.array([ww - 1.0, wh - 1.0]), np.array([ww - 2, wh - 2]))
-        _, dsp, de4, base, hi, rmax = pt
-        at = np.stack(np.broadcast_arrays(np.asarray(wx, float), np.asarray(wy, float)),
-                      -1).reshape(-1, 1, 1, 2)                           # (Q, 1, 1, 2)
-        pos = (at - dsp + de4).reshape(-1, len(s), 2)                    # (Q*D, N, 2)
-        np.minimum(np.maximum(pos, 0.0, out=pos), hi, out=pos)
-        r = np.minimum(np.floor(pos).astype(np.int64), rmax)
-        fx, fy = (pos - r).astype(np.float32).transpose(2, 0, 1)
-        idx = base[None, :] + r[..., 1] * ww + r[..., 0]
-        v = np.take(self._qc, idx).view(np.float32).reshape(idx.shape + (4,))   # 4 taps
-        gx, gy = 1 - fx, 1 - fy
-        sig = ((v[..., 0] * gx + v[..., 1] * fx) * gy + (v[..., 2] * gx + v[..., 3] * fx) * fy)
-        x = sig @ lmat
+        if pt is None or pt["key"] is not self._probe_in:   # this frame's tables, once
+            pt = self._probe_tab = {
+                "key": self._probe_in, "frac": None,
+                "off": de[None, :, :] - g.disp[:, None, :] * s[None, :, None],   # (D, N, 2)
+                "base": sl.astype(np.int64) * (ww * wh)}
+        wx, wy = np.broadcast_arrays(np.asarray(wx, float).ravel(),
+                                     np.asarray(wy, float).ravel())
+        ax, ay = np.floor(wx), np.floor(wy)
+        fr = (float(wx[0] - ax[0]), float(wy[0] - ay[0]))
+        nd, n = pt["off"].shape[:2]
+        if np.all(np.abs(wx - ax - fr[0]) < 1e-9) and np.all(np.abs(wy - ay - fr[1]) < 1e-9):
+            # All anchors share one sub-pixel fraction (map peaks and the probe grid do):
+            # every sample's bilinear weights depend on (direction, frame) only, and fold
+            # with the DFT into one (4N x 2F) matrix per direction, as in _analyse. A sample
+            # beyond the image edge reads the edge's taps (replicated border).
+            if pt["frac"] != fr:
+                rel = pt["off"] + np.array(fr)                               # (D, N, 2)
+                io = np.floor(rel)
+                fx, fy = (rel - io).transpose(2, 0, 1)
+                gx, gy = 1.0 - fx, 1.0 - fy
+                wts = np.stack([gx * gy, fx * gy, gx * fy, fx * fy], -1)     # (D, N, 4)
+                wmat = (wts[..., None] * lmat[None, :, None, :]).reshape(nd, 4 * n, -1)
+                pt.update(frac=fr, iox=io[..., 0].astype(np.int64),
+                          ioy=io[..., 1].astype(np.int64),
+                          wmat=np.ascontiguousarray(wmat, np.float32))
+            q = len(wx)
+            rx = ax.astype(np.int64)[:, None, None] + pt["iox"][None]          # (Q, D, N)
+            ry = ay.astype(np.int64)[:, None, None] + pt["ioy"][None]
+            np.clip(rx, 0, ww - 2, out=rx)
+            np.clip(ry, 0, wh - 2, out=ry)
+            ry *= ww
+            ry += rx
+            ry += pt["base"]
+            taps = np.take(self._qc, ry).view(np.float32).reshape(q, nd, 4 * n)
+            x = np.matmul(taps.transpose(1, 0, 2), pt["wmat"])               # (D, Q, 2F)
+            x = x.transpose(1, 0, 2).reshape(q * nd, -1)
+        else:
+            pos = (np.stack([wx, wy], -1)[:, None, None, :] + pt["off"][None]).reshape(-1, n, 2)
+            np.minimum(np.maximum(pos, 0.0, out=pos), np.array([ww - 1.0, wh - 1.0]), out=pos)
+            r = np.minimum(np.floor(pos).astype(np.int64), np.array([ww - 2, wh - 2]))
+            fx, fy = (pos - r).astype(np.float32).transpose(2, 0, 1)
+            idx = pt["base"][None, :] + r[..., 1] * ww + r[..., 0]
+            v = np.take(self._qc, idx).view(np.float32).reshape(idx.shape + (4,))   # 4 taps
+            gx, gy = 1 - fx, 1 - fy
+            sig = ((v[..., 0] * gx + v[..., 1] * fx) * gy
+                   + (v[..., 2] * gx + v[..., 3] * fx) * fy)
+            x = sig @ lmat
         nb = lmat.shape[1] // 2
-        amp = np.sqrt(x[:, :nb] ** 2 + x[:, nb:] ** 2)
+        x = x.T                                                               # (2F, K)
+        e = x[:nb] * x[:nb]
+        e += x[nb:] * x[nb:]                                                  # (F, K)
+        ampt = np.sqrt(e)
+        # the in-band peak and its prominence as _metrics defines them (band or harmonic,
+        # whichever stands out more), without the rest of _metrics (see _probe_full)
+        eps = np.float32(1e-6)
+        peak = prom = None
+        for _, bi, near, n_near in self._masks_for(timing[0])["bands_s"]:
+            p_h = ampt[bi].max(axis=0)
+            prom_h = p_h / ((ampt[near].max(axis=0) if n_near else 0.0) + eps)
+            if peak is None:
+                peak, prom = p_h, prom_h
+                continue
+            take = prom_h * p_h > prom * peak
+            peak, prom = np.where(take, p_h, peak), np.where(take, prom_h, prom)
+        k = e.shape[1]
+        if peak is None:
+            peak, prom = np.zeros(k, np.float32), np.zeros(k, np.float32)
+        nlow = int(np.searchsorted(timing[0], self.cfg.band_lo_hz - 1e-9))
+        low = (e[:nlow].sum(axis=0) / (e.sum(axis=0) + np.float32(1e-12))).astype(np.float32)
+        out = {"ampt": ampt, "peak": peak, "prom": prom, "low": low}
+        out["merit"] = self._probe_merit(out)
+        return out
+
+    def _probe_full(self, pr: dict, rows: slice, timing: tuple) -> dict:
+        """All of _metrics (and the amplitude spectra, the operator score) for the probes
+        ``rows`` of a ``_probe`` result: the D probes that stand in for an anchor."""
+        amp = np.ascontiguousarray(pr["ampt"][:, rows].T)
         out = self._metrics(amp, *timing)
         out["amp"] = amp
-        e = amp * amp
-        nlow = int(np.searchsorted(timing[0], self.cfg.band_lo_hz - 1e-9))
-        out["low"] = (e[:, :nlow].sum(axis=1) / (e.sum(axis=1) + np.float32(1e-12))
-                      ).astype(np.float32)
-        out["merit"] = self._probe_merit(out)
+        out["low"], out["merit"] = pr["low"][rows], pr["merit"][rows]
         eps = np.float32(1e-6)
         out["op_score"] = np.asarray(
             out["peak"] * np.minimum(1.0, out["prom"] / max(self.cfg.min_prominence, eps)),
@@ -1703,7 +1762,7 @@ class DirectionalDetector:
         for i, (mx, my, _, _, a) in enumerate(chosen):
             q, d = divmod(int(np.argmax(merit[i])), nd)
             rows = slice((i * npg + q) * nd, (i * npg + q + 1) * nd)
-            pr = {name: v[rows] for name, v in allp.items()}
+            pr = self._probe_full(allp, rows, timing)
             near = np.flatnonzero(pr["merit"] >= _MATCH_FRACTION * pr["merit"][d])
             if len(near) > 1:     # several probes see the kick: which motion carries it
                 d = self._match_direction(mx, my, near, float(pr["kick"][d]))
