@@ -140,17 +140,29 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
         sent = 0
         max_queue = 0
         base = 1000.0
+        last_pub = time.monotonic()
         while sent < n_frames:
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
                 break
             max_queue = max(max_queue, len(det._queue))
-            if sent - done[0] - det.dropped < 2:  # one in the worker, at most one queued
+            # one in the worker, at most one queued; and this process's own consumers
+            # (the tracker, the counters here) no more than 2 spectra behind: the derived
+            # streams keep the newest 5 (STREAM_QOS), so a harness that outpaced its own
+            # executor under CPU load would count the overwritten ones as lost
+            # (if they never catch up, a second later the next frame goes anyway: a real
+            # loss still shows in the counts)
+            behind = det.frames_done - counts["spectra"] > 2
+            if behind and time.monotonic() - last_pub < 1.0:
+                ex.spin_once(timeout_sec=0.002)
+                continue
+            if sent - done[0] - det.dropped < 2:
                 k = sent % len(frames)
                 loop = sent // len(frames)
                 stamp = base + loop * loop_len + (stamps[k] - stamps[0])
                 pub.publish(im.numpy_to_image(frames[k], "mono8",
                                               header=header_at(stamp, "camera")))
                 sent += 1
+                last_pub = time.monotonic()
             ex.spin_once(timeout_sec=0.002)
         # drain: let the last frames through the chain
         done_by = time.monotonic() + 5.0
