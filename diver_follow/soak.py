@@ -141,6 +141,7 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
         max_queue = 0
         base = 1000.0
         last_pub = time.monotonic()
+        lost = 0
         while sent < n_frames:
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
                 break
@@ -151,10 +152,11 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
             # executor under CPU load would count the overwritten ones as lost
             # (if they never catch up, a second later the next frame goes anyway: a real
             # loss still shows in the counts)
-            behind = det.frames_done - counts["spectra"] > 2
-            if behind and time.monotonic() - last_pub < 1.0:
-                ex.spin_once(timeout_sec=0.002)
-                continue
+            if det.frames_done - counts["spectra"] - lost > 2:
+                if time.monotonic() - last_pub < 1.0:
+                    ex.spin_once(timeout_sec=0.002)
+                    continue
+                lost = det.frames_done - counts["spectra"]   # gone for good: stop waiting
             if sent - done[0] - det.dropped < 2:
                 k = sent % len(frames)
                 loop = sent // len(frames)

@@ -369,7 +369,8 @@ _NO_SHIFT = np.iinfo(np.int64).min  # "no shifted copy kept" (see DirectionalDet
 # with the peak alone.
 _PROBE_GRID = tuple(np.array(v, float).ravel() for v in np.meshgrid([-2, 0, 2], [-2, 0, 2]))
 # directions whose probe merit is at least this fraction of the best are told apart by
-# _match_direction (0.3 measured best of 0.15-0.7 on the moving-patch tests)
+# _match_direction (0.3 measured best of 0.15-0.7 on the moving-patch tests, before the
+# border and map-coordinate fixes)
 _MATCH_FRACTION = 0.3
 # the seeds' probe anchors, a plus of five two map px apart: measured on the moving-patch
 # tests, the same finds as the 3x3 grid (16 of 16 along every direction, negatives 0) at
@@ -1500,7 +1501,7 @@ class DirectionalDetector:
         only as its outline passing: a step, whose energy lies mostly below the band, so
         the low-band fade removes it (and at speed little energy is left in the band at
         all). The strongest local maxima of the map without the fade are where something
-        passes; each is probed with the D direction shapes on the 3x3 probe grid. A probe
+        passes; each is probed with the D direction shapes on ``_SEED_GRID``. A probe
         that follows a kicking target sees its kick through the whole window; one that
         follows a rigid object sees a steady signal, and the others see a step. The best
         probe's evidence is
@@ -1512,9 +1513,9 @@ class DirectionalDetector:
         Gaussian blob (sigma = ``map_pool`` + 1 map px) at the seed, before the smoothing in
         scene-fixed coordinates: a seed must keep its evidence over ``map_tau_s`` to become
         a peak above ``map_threshold``. Measured (the best seed on the patch of the
-        moving-patch tests, 16 moving directions, 15 frames each): median 8.7, 10th
-        percentile 7.0, least 4.1; at most 6.5 for a rigid textured object crossing the view
-        and at most 3.9 for the other ``NEGATIVES`` of test/test_spectra.py. The margin to a
+        moving-patch tests, 16 moving directions, 15 frames each): median 8.8, 10th
+        percentile 6.6, least 3.7; at most 6.4 for a rigid textured object crossing the view
+        and at most 4.2 for the other ``NEGATIVES`` of test/test_spectra.py. The margin to a
         rigid object at the default threshold 7 is thin: the smoothing is what holds it."""
         cfg = self.cfg
         mh, mw = unfaded.shape
@@ -1531,7 +1532,7 @@ class DirectionalDetector:
                                                                           1e-6)
         f = 2 ** (cfg.map_scale - 1)
         my, mx = np.divmod(peaks, mw)
-        wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
+        wx, wy = self._map_to_work(mx.astype(np.float64), my.astype(np.float64))
         grid = _SEED_GRID
         npg = len(grid[0])
         pr = self._probe((wx[:, None] + grid[0] * f).ravel(),
@@ -1596,9 +1597,14 @@ class DirectionalDetector:
         self._mcache = (key, (ok, ~ok, bool(ok.any())))
         return self._mcache[1]
 
-    def _map_to_src(self, mx: float, my: float) -> tuple[float, float]:
+    def _map_to_work(self, mx, my):
+        """Working-image position of map pixel (mx, my): each pyrDown step centres output
+        pixel i on input pixel 2i, so the map pixel sits at f * (mx, my)."""
         f = 2 ** (self.cfg.map_scale - 1)
-        wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
+        return mx * f, my * f
+
+    def _map_to_src(self, mx: float, my: float) -> tuple[float, float]:
+        wx, wy = self._map_to_work(float(mx), float(my))
         p = self._to_src(np.array([[wx, wy]], np.float64))[0]
         return float(p[0]), float(p[1])
 
@@ -1640,12 +1646,22 @@ class DirectionalDetector:
             q = len(wx)
             rx = ax.astype(np.int64)[:, None, None] + pt["iox"][None]          # (Q, D, N)
             ry = ay.astype(np.int64)[:, None, None] + pt["ioy"][None]
+            # samples off the image: their taps are made the edge pixel's, so that any
+            # folded weights give the edge value (replicated border, as the generic path)
+            out_x = (rx < 0, rx > ww - 2)
+            out_y = (ry < 0, ry > wh - 2)
             np.clip(rx, 0, ww - 2, out=rx)
             np.clip(ry, 0, wh - 2, out=ry)
             ry *= ww
             ry += rx
             ry += pt["base"]
-            taps = np.take(self._qc, ry).view(np.float32).reshape(q, nd, 4 * n)
+            t4 = np.take(self._qc, ry).view(np.float32).reshape(q, nd, n, 4)
+            for mask, src, dst in ((out_x[0], (0, 2), (1, 3)), (out_x[1], (1, 3), (0, 2)),
+                                   (out_y[0], (0, 1), (2, 3)), (out_y[1], (2, 3), (0, 1))):
+                if mask.any():
+                    for a, b in zip(src, dst):
+                        t4[..., b][mask] = t4[..., a][mask]
+            taps = t4.reshape(q, nd, 4 * n)
             x = np.matmul(taps.transpose(1, 0, 2), pt["wmat"])               # (D, Q, 2F)
             x = x.transpose(1, 0, 2).reshape(q * nd, -1)
         else:
@@ -1679,8 +1695,10 @@ class DirectionalDetector:
         k = e.shape[1]
         if peak is None:
             peak, prom = np.zeros(k, np.float32), np.zeros(k, np.float32)
-        nlow = int(np.searchsorted(timing[0], self.cfg.band_lo_hz - 1e-9))
-        low = (e[:nlow].sum(axis=0) / (e.sum(axis=0) + np.float32(1e-12))).astype(np.float32)
+        # the share below the kick bins, as the map's fade counts it
+        nlow = self._kick_bins(self._masks_for(timing[0]), nb)["first"]
+        floor = np.float32(self.cfg.min_amplitude ** 2)
+        low = (e[:nlow].sum(axis=0) / (e.sum(axis=0) + floor)).astype(np.float32)
         out = {"ampt": ampt, "peak": peak, "prom": prom, "low": low}
         out["merit"] = self._probe_merit(out)
         return out
@@ -1702,9 +1720,10 @@ class DirectionalDetector:
     def _probe_merit(pr: dict) -> np.ndarray:
         """How well a probe follows a kicking target: in-band peak x prominence x (1 - the
         share of its energy below the band)^2. A probe that drifts over the target's outline
-        or texture sees a step (energy below the band); measured on the moving-patch tests,
-        the low-band term takes the right direction from 226 to 249 of 272 frames together
-        with ``_match_direction`` (223 with peak x prominence alone)."""
+        or texture sees a step (energy below the band). Measured on the moving-patch tests
+        (before the border and map-coordinate fixes), the right direction in 249 of 272
+        frames with this merit and ``_match_direction``, 223 with peak x prominence alone;
+        now 246."""
         return pr["peak"] * pr["prom"] * (1.0 - pr["low"]) ** 2
 
     def _map_candidates(self, smap: np.ndarray,
@@ -1745,7 +1764,7 @@ class DirectionalDetector:
         chosen = []                      # (mx, my, wx, wy, anchor), best first
         for pidx in peaks[:cfg.max_candidates]:
             my, mx = divmod(int(pidx), mw)
-            wx, wy = (mx + 0.5) * f - 0.5, (my + 0.5) * f - 0.5
+            wx, wy = self._map_to_work(float(mx), float(my))
             dist = np.where(used, np.inf, np.hypot(g.anchors[:, 0] - wx, g.anchors[:, 1] - wy))
             a = int(np.argmin(dist))
             if not np.isfinite(dist[a]):

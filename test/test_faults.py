@@ -448,3 +448,29 @@ def test_soak_short_run_reports_and_loses_nothing():
     assert exp - 3 <= res["diagnostics_received"] <= exp + 6, res
     assert set(res["diagnostics_by_node"]) == {"detector", "tracker", "servo"}
     assert res["rss_start_kib"] > 0 and res["rss_end_kib"] > 0
+
+
+def test_soak_counts_a_real_loss_and_keeps_its_pace(monkeypatch):
+    """Three spectra lost on the way (the detector's publish swallowed): the soak still
+    sends every frame (it waits for its own consumers at most once, then books the gap as
+    lost) and reports exactly those three as missing."""
+    from diver_follow.nodes import detector as det_mod
+    from diver_follow.soak import run_soak
+
+    orig_init = det_mod.DetectorNode.__init__
+
+    def init(self, *a, **k):
+        orig_init(self, *a, **k)
+        publish, n = self.pub.publish, [0]
+
+        def lossy(msg):
+            n[0] += 1
+            if 10 <= n[0] < 13:
+                return
+            publish(msg)
+        self.pub.publish = lossy
+
+    monkeypatch.setattr(det_mod.DetectorNode, "__init__", init)
+    res = run_soak(bag_seconds=20.0, print_report=False, max_wall_s=60.0)
+    assert res["frames_published"] == 200, res
+    assert res["messages"]["spectra"] == res["frames_processed"] - 3, res

@@ -235,8 +235,8 @@ COMBINED_DIRECTIONS = [0, 3, 4, 5, 8, 9, 11, 12, 14, 15, 16]
 # none of the 16 moving ones at the default threshold and, at threshold 3, only 0-7 of 16
 # along 11 of them: the stationary pixels see the outline pass as a step, whose energy lies
 # below the band (the low-band fade) or, at speed, is too little.
-# Direction: measured, the right direction (velocity within 0.55 of the speed) in 249 of
-# the 272 settled frames; the fewest along the fast diagonals 1 (8 of 16) and 3 (11). The
+# Direction: measured, the right direction (velocity within 0.55 of the speed) in 246 of
+# the 272 settled frames; the fewest along the fast diagonals 1 and 7 (10 of 16). The
 # patch (an ellipse 74x37 px whose whole body pulses) is larger than the 19-38 px a
 # trajectory travels, so several probes inside it see the kick; _match_direction tells them
 # apart by which displacement carries the frame a whole number of kick periods back.
@@ -582,3 +582,29 @@ def test_shipped_reference_is_the_synthetic_one():
     _, res = run(sc.frame, stamps(10, 4.0), det=DirectionalDetector(reference=ref))
     r = done(res)[-1]
     assert len(r.candidates) and near(r, r.candidates[0], (W / 2, H / 2))
+
+
+def test_probe_fast_path_replicates_the_border_like_the_generic_path():
+    """Probes anchored on whole pixels take the folded-weights path; anchors off by 1e-7 px
+    take the generic bilinear path, which clips positions to the image (replicated border).
+    Near the borders, where trajectories leave the image, both must agree."""
+    sc = Scene(seed=3).add_patch((60, 40), vel=(15, 5))
+    det = DirectionalDetector(DetectorConfig())
+    seen = {}
+    orig = det._map_candidates
+
+    def grab(smap, resolvable, timing):
+        seen["timing"] = timing
+        return orig(smap, resolvable, timing)
+
+    det._map_candidates = grab
+    for t in stamps(10, 3.0):
+        det.process(sc.frame(t), t)
+    ww, wh = det._geo.work_size
+    wx = np.array([0.0, 2.0, ww - 1.0, ww - 3.0, 60.0, 1.0])
+    wy = np.array([0.0, wh - 1.0, 1.0, wh - 2.0, 60.0, 70.0])
+    fast = det._probe(wx, wy, seen["timing"])
+    slow = det._probe(wx + np.r_[np.zeros(5), 1e-7], wy, seen["timing"])
+    scale = float(np.abs(slow["ampt"]).max())
+    assert scale > 0
+    np.testing.assert_allclose(fast["ampt"], slow["ampt"], atol=1e-3 * scale)
