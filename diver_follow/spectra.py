@@ -362,20 +362,17 @@ _PAPER_CROSS8 = ("left-to-right", "top-left-to-bottom-right", "top-to-bottom",
                  "bottom-to-top", "bottom-left-to-top-right")
 _MAP_BORDER = 2  # kick-map pixels at each image border that never detect
 _NO_SHIFT = np.iinfo(np.int64).min  # "no shifted copy kept" (see DirectionalDetector._alloc)
-# Probe positions around a map peak, in map px (x, y): a 3x3 grid two map px apart. The
-# peak of the stationary map lags a moving target (its pixels saw the target longest where
-# it has been); measured on a kicking patch moving along each direction (test_spectra),
-# the right direction won in 12 of the 12 localised directions with the grid, 10 of 12
-# with the peak alone.
-_PROBE_GRID = tuple(np.array(v, float).ravel() for v in np.meshgrid([-2, 0, 2], [-2, 0, 2]))
 # directions whose probe merit is at least this fraction of the best are told apart by
 # _match_direction (0.3 measured best of 0.15-0.7 on the moving-patch tests, before the
 # border and map-coordinate fixes)
 _MATCH_FRACTION = 0.3
-# the seeds' probe anchors, a plus of five two map px apart: measured on the moving-patch
-# tests, the same finds as the 3x3 grid (16 of 16 along every direction, negatives 0) at
-# 5/9 of its cost (one position alone lost half of direction 7's frames)
-_SEED_GRID = (np.array([0.0, -2.0, 2.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, -2.0, 2.0]))
+# Probe anchors around a map peak or seed, in map px: a plus of five two map px apart (the
+# peak of the smoothed stationary map lags a moving target: its pixels saw the target
+# longest where it has been). Measured on the moving-patch tests (17 directions x 4 scene
+# seeds, 1088 settled frames): the same finds as a 3x3 grid (1032) with the right
+# direction more often (968 against 954), at 5/9 of its cost; for the seeds, one position
+# alone lost half of direction 7's frames.
+_PROBE_GRID = (np.array([0.0, -2.0, 2.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, -2.0, 2.0]))
 _S_MAX = 1.25  # trajectories are followed back to 1.25 windows (bracketing frames)
 
 
@@ -1501,7 +1498,7 @@ class DirectionalDetector:
         only as its outline passing: a step, whose energy lies mostly below the band, so
         the low-band fade removes it (and at speed little energy is left in the band at
         all). The strongest local maxima of the map without the fade are where something
-        passes; each is probed with the D direction shapes on ``_SEED_GRID``. A probe
+        passes; each is probed with the D direction shapes on ``_PROBE_GRID``. A probe
         that follows a kicking target sees its kick through the whole window; one that
         follows a rigid object sees a steady signal, and the others see a step. The best
         probe's evidence is
@@ -1533,7 +1530,7 @@ class DirectionalDetector:
         f = 2 ** (cfg.map_scale - 1)
         my, mx = np.divmod(peaks, mw)
         wx, wy = self._map_to_work(mx.astype(np.float64), my.astype(np.float64))
-        grid = _SEED_GRID
+        grid = _PROBE_GRID
         npg = len(grid[0])
         pr = self._probe((wx[:, None] + grid[0] * f).ravel(),
                          (wy[:, None] + grid[1] * f).ravel(), timing)
@@ -1723,13 +1720,13 @@ class DirectionalDetector:
         or texture sees a step (energy below the band). Measured on the moving-patch tests
         (before the border and map-coordinate fixes), the right direction in 249 of 272
         frames with this merit and ``_match_direction``, 223 with peak x prominence alone;
-        now 246."""
+        now 247."""
         return pr["peak"] * pr["prom"] * (1.0 - pr["low"]) ** 2
 
     def _map_candidates(self, smap: np.ndarray,
                         resolvable: bool, timing: tuple) -> np.ndarray:
         """Local maxima of the smoothed map above ``map_threshold``, best first. Each is
-        probed with the D direction shapes anchored on a 3x3 grid around the peak
+        probed with the D direction shapes anchored on ``_PROBE_GRID`` around the peak
         (``_probe``, ``_PROBE_GRID``); the candidate is the probe (position, direction)
         with the largest in-band peak x prominence, and the D probes at its position
         replace the operators of the nearest anchor not already used (so the message stays

@@ -235,8 +235,8 @@ COMBINED_DIRECTIONS = [0, 3, 4, 5, 8, 9, 11, 12, 14, 15, 16]
 # none of the 16 moving ones at the default threshold and, at threshold 3, only 0-7 of 16
 # along 11 of them: the stationary pixels see the outline pass as a step, whose energy lies
 # below the band (the low-band fade) or, at speed, is too little.
-# Direction: measured, the right direction (velocity within 0.55 of the speed) in 246 of
-# the 272 settled frames; the fewest along the fast diagonals 1 and 7 (10 of 16). The
+# Direction: measured, the right direction (velocity within 0.55 of the speed) in 247 of
+# the 272 settled frames; the fewest along the fast diagonals 1 and 3 (9 of 16). The
 # patch (an ellipse 74x37 px whose whole body pulses) is larger than the 19-38 px a
 # trajectory travels, so several probes inside it see the kick; _match_direction tells them
 # apart by which displacement carries the frame a whole number of kick periods back.
