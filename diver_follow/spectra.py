@@ -605,6 +605,13 @@ def _shift_int(src: np.ndarray, dx: int, dy: int, dst: np.ndarray | None = None)
     return out
 
 
+def _low_fade(low, limit: float):
+    """The low-band fade of the map mode: 1 up to half of ``limit`` (``map_max_low``) of
+    the energy below the kick band, falling linearly to 0 at ``limit``."""
+    lim = max(limit, 1e-6)
+    return np.clip(2.0 * (lim - low) / lim, 0.0, 1.0)
+
+
 def _median(v: np.ndarray) -> float:
     """``float(np.median(v))`` of a 1-D float array (the same partition and mean), without
     np.median's per-call overhead."""
@@ -1329,8 +1336,7 @@ class DirectionalDetector:
             score = sim
             passing = ok_amp & (sim >= cfg.similarity_threshold)
         elif cfg.scoring == "map":
-            score = np.asarray(peak * np.minimum(1.0, prom / max(cfg.min_prominence, eps)),
-                               np.float32)
+            score = self._op_score(peak, prom)
             smap = self._kick_map(masks, resolvable, (freqs, m, dt), peak, valid)
             cands = self._map_candidates(smap, resolvable, (freqs, m, dt))
             nd = g.num_dirs
@@ -1462,8 +1468,7 @@ class DirectionalDetector:
         raw = frac * np.sqrt(contrast)
         if k0 and cfg.map_max_low < 1.0:
             low = el / ea_f
-            lim_low = max(cfg.map_max_low, 1e-6)
-            raw *= np.minimum(np.maximum(2.0 * (lim_low - low) / lim_low, 0.0), 1.0)
+            raw *= _low_fade(low, cfg.map_max_low)
         raw[off] = 0.0
         self._seeds = []
         if cfg.map_seeds > 0 and resolvable and timing is not None and op_peak is not None:
@@ -1538,11 +1543,9 @@ class DirectionalDetector:
         merit = pr["merit"].reshape(len(peaks), npg * nd)
         best = np.argmax(merit, axis=1) + np.arange(len(peaks)) * npg * nd
         low = pr["low"][best]
-        ev = (pr["peak"][best] / base
-              * np.minimum(1.0, pr["prom"][best] / max(cfg.min_prominence, 1e-6)))
+        ev = self._op_score(pr["peak"][best], pr["prom"][best]) / base
         if cfg.map_max_low < 1.0:
-            lim_low = max(cfg.map_max_low, 1e-6)
-            ev = ev * np.clip(2.0 * (lim_low - low) / lim_low, 0.0, 1.0)
+            ev = ev * _low_fade(low, cfg.map_max_low)
         sig = cfg.map_pool + 1.0
         r = int(math.ceil(2.5 * sig))
         g1 = np.exp(-0.5 * (np.arange(-r, r + 1) / sig) ** 2)
@@ -1707,11 +1710,15 @@ class DirectionalDetector:
         out = self._metrics(amp, *timing)
         out["amp"] = amp
         out["low"], out["merit"] = pr["low"][rows], pr["merit"][rows]
-        eps = np.float32(1e-6)
-        out["op_score"] = np.asarray(
-            out["peak"] * np.minimum(1.0, out["prom"] / max(self.cfg.min_prominence, eps)),
-            np.float32)
+        out["op_score"] = self._op_score(out["peak"], out["prom"])
         return out
+
+    def _op_score(self, peak: np.ndarray, prom: np.ndarray) -> np.ndarray:
+        """An operator's (or probe's) map-mode score: in-band peak x min(1, prominence /
+        ``min_prominence``)."""
+        eps = np.float32(1e-6)
+        return np.asarray(peak * np.minimum(1.0, prom / max(self.cfg.min_prominence, eps)),
+                          np.float32)
 
     @staticmethod
     def _probe_merit(pr: dict) -> np.ndarray:
