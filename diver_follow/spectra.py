@@ -1683,8 +1683,9 @@ class DirectionalDetector:
         # the in-band peak and its prominence as _metrics defines them (band or harmonic,
         # whichever stands out more), without the rest of _metrics (see _probe_full)
         eps = np.float32(1e-6)
+        masks = self._masks_for(timing[0])
         peak = prom = None
-        for _, bi, near, n_near in self._masks_for(timing[0])["bands_s"]:
+        for _, bi, near, n_near in masks["bands_s"]:
             p_h = ampt[bi].max(axis=0)
             prom_h = p_h / ((ampt[near].max(axis=0) if n_near else 0.0) + eps)
             if peak is None:
@@ -1696,7 +1697,7 @@ class DirectionalDetector:
         if peak is None:
             peak, prom = np.zeros(k, np.float32), np.zeros(k, np.float32)
         # the share below the kick bins, as the map's fade counts it
-        nlow = self._kick_bins(self._masks_for(timing[0]), nb)["first"]
+        nlow = self._kick_bins(masks, nb)["first"]
         floor = np.float32(self.cfg.min_amplitude ** 2)
         low = (e[:nlow].sum(axis=0) / (e.sum(axis=0) + floor)).astype(np.float32)
         out = {"ampt": ampt, "peak": peak, "prom": prom, "low": low}
