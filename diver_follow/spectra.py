@@ -1823,7 +1823,7 @@ class DirectionalDetector:
         new, old = self._mshift[self._head], self._mshift[int(sl[j])]
         band = self._map_metrics["map_band"]
         mh, mw = band.shape
-        r = 8
+        r = max(2, int(round(16 / 2 ** (cfg.map_scale - 1))))   # 16 working px at any scale
         y0, y1 = max(0, my - r), min(mh, my + r + 1)
         x0, x1 = max(0, mx - r), min(mw, mx + r + 1)
         a = new[y0:y1, x0:x1]
