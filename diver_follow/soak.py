@@ -150,14 +150,12 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
             # (the tracker, the counters here) no more than 2 spectra behind: the derived
             # streams keep the newest 5 (STREAM_QOS), so a harness that outpaced its own
             # executor under CPU load would count the overwritten ones as lost
-            # (if they never catch up, a second later the next frame goes anyway: a real
-            # loss still shows in the counts)
-            if det.frames_done - counts["spectra"] - lost > 2:
-                if time.monotonic() - last_pub < 1.0:
-                    ex.spin_once(timeout_sec=0.002)
-                    continue
-                lost = det.frames_done - counts["spectra"]   # gone for good: stop waiting
-            if sent - done[0] - det.dropped < 2:
+            # (if they never catch up, a second later the gap is booked as lost and the
+            # next frame goes: a real loss still shows in the counts)
+            behind = det.frames_done - counts["spectra"] - lost > 2
+            if behind and time.monotonic() - last_pub >= 1.0:
+                lost, behind = det.frames_done - counts["spectra"], False
+            if not behind and sent - done[0] - det.dropped < 2:
                 k = sent % len(frames)
                 loop = sent // len(frames)
                 stamp = base + loop * loop_len + (stamps[k] - stamps[0])
