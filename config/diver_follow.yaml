@@ -136,6 +136,13 @@ detector:
     #   sees only his passing outline (0 = off: the stationary map alone); range: [0, 32];
     #   default: 4
     map_seeds: 4
+    # map: hold a confirmed kick detection between kicks by following its region with optical
+    #   flow (hold.py) for at most this long after the last kick inside it (0 = off); unit: s;
+    #   range: [0, 60]; default: 4.0
+    hold_max_s: 4.0
+    # map: kick detections near one another within 1 s that start a hold; range: [1, 100];
+    #   default: 3
+    hold_confirm: 3
     # compensate the camera's own motion (global image shift measured on the reduced image, see
     #   ego_method); default: true
     ego_motion: true

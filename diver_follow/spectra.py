@@ -98,6 +98,7 @@ import numpy as np
 from diver_follow.egomotion import EXCLUDE_RADIUS as EGO_EXCLUDE_RADIUS
 from diver_follow.egomotion import METHODS as EGO_METHODS
 from diver_follow.egomotion import EgoMotion
+from diver_follow.hold import KickHold
 from diver_follow.params import ParamSpec
 
 STATUS_OK = "ok"
@@ -199,6 +200,11 @@ DETECTOR_PARAMS = [
               "probe's own spectrum) is written into the map before smoothing, so a diver "
               "swimming along any direction is found where the stationary map sees only his "
               "passing outline (0 = off: the stationary map alone)", "", 0, 32),
+    ParamSpec("hold_max_s", 4.0, "map: hold a confirmed kick detection between kicks by "
+              "following its region with optical flow (hold.py) for at most this long after "
+              "the last kick inside it (0 = off)", "s", 0.0, 60.0),
+    ParamSpec("hold_confirm", 3, "map: kick detections near one another within 1 s that "
+              "start a hold", "", 1, 100),
     ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift "
               "measured on the reduced image, see ego_method)"),
     ParamSpec("ego_method", "pc", "how the camera's shift is measured (egomotion.py): pc = "
@@ -259,6 +265,8 @@ class DetectorConfig:
     map_hold: float = 0.15
     map_centroid_radius: float = 9.0
     map_seeds: int = 4
+    hold_max_s: float = 4.0
+    hold_confirm: int = 3
     ego_motion: bool = True
     ego_method: str = "pc"
     ego_min_response: float = 0.05
@@ -682,6 +690,8 @@ class DirectionalDetector:
         self._dcache = None     # per ego-offset sample indices (see _sample_indices)
         self._mcache = None     # kick-map view mask per ego-offset extent
         self._egom = EgoMotion(self.cfg.ego_method, self.cfg.ego_min_response)
+        self._hold = KickHold(self.cfg.hold_max_s, self.cfg.hold_confirm)
+        self._hold_dir = 0
         self._ego_exclude: list = []
         self._ego = np.zeros(2)
         self._last_stamp = None
@@ -909,6 +919,8 @@ class DirectionalDetector:
         t2 = tic()
 
         res = self._analyse(stamp, (fx, fy), tic)
+        if res is not None and cfg.hold_max_s > 0 and cfg.scoring == "map":
+            self._apply_hold(img, stamp, res)
         # (x, y, r) in half-size px: whatever kicks there must not count as the camera
         self._ego_exclude = [] if (res is None or not cfg.ego_motion
                                    or cfg.ego_method == "pc") else [
@@ -917,6 +929,56 @@ class DirectionalDetector:
         t3 = tic()
         self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **self._stage, "total": t3 - t0}
         return res
+
+    def _kick_box(self, k: int, res: SpectraResult) -> tuple[float, float, float, float, float]:
+        """(x, y, w, h, score) in source px of candidate ``k``: its centre and the bounding
+        box of the smoothed map's blob above half its peak (map mode), else a subwindow."""
+        w, h = res.image_size
+        x, y = (float(v) for v in res.centre[k])
+        smap = self._map_ema
+        bw = bh = 0.25 * min(w, h)
+        if self.cfg.scoring == "map" and smap is not None:
+            mh, mw = smap.shape
+            mx = min(mw - 1, max(0, int(round(x * mw / w - 0.5))))
+            my = min(mh - 1, max(0, int(round(y * mh / h - 0.5))))
+            peak = float(smap[my, mx])
+            if peak > 0:
+                mask = (smap >= 0.5 * peak).astype(np.uint8)
+                _, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+                if lab[my, mx] > 0:
+                    _, _, cw, ch, _ = stats[lab[my, mx]]
+                    bw, bh = 1.5 * cw * w / mw, 1.5 * ch * h / mh
+        lo, hi = 0.08 * min(w, h), 0.6 * max(w, h)
+        return (x, y, min(hi, max(lo, bw)), min(hi, max(lo, bh)), float(res.score[k]))
+
+    def _apply_hold(self, img: np.ndarray, stamp: float, res: SpectraResult) -> None:
+        """Add the held region (``KickHold``) to ``res`` as a candidate when it has no kick
+        inside it: on the nearest free anchor's operator in the direction of the last
+        kick, last in rank (map mode)."""
+        hold, cfg = self._hold, self.cfg
+        hold.max_s, hold.confirm = cfg.hold_max_s, cfg.hold_confirm
+        kicks = [self._kick_box(int(k), res) for k in res.candidates]
+        if len(res.candidates):
+            self._hold_dir = int(res.direction[res.candidates[0]])
+        st = hold.step(img, stamp, kicks)
+        if st is None:
+            return
+        g = self._geo
+        w, h = res.image_size
+        sx, sy = g.work_size[0] / w, g.work_size[1] / h
+        used = set(int(k) // g.num_dirs for k in res.candidates)
+        dist = np.hypot(g.anchors[:, 0] - st.cx * sx, g.anchors[:, 1] - st.cy * sy)
+        dist[list(used)] = np.inf
+        a = int(np.argmin(dist))
+        if not np.isfinite(dist[a]):
+            return
+        k = a * g.num_dirs + min(self._hold_dir, g.num_dirs - 1)
+        age = max(0.0, stamp - st.kick_stamp)
+        res.centre[k] = (st.cx, st.cy)
+        res.score[k] = np.float32(st.kick_score * max(0.1, 1.0 - age / cfg.hold_max_s))
+        res.candidates = np.append(res.candidates, np.int32(k)).astype(np.int32)
+        if res.status == STATUS_NO_CANDIDATE:
+            res.status = STATUS_OK
 
     def _timing_grid(self, t: np.ndarray):
         """(rate, M, grid dt, q) from the buffered stamps: the uniform grid runs at the

@@ -485,11 +485,17 @@ def test_set_config_thresholds_keep_window_geometry_resets():
     ts = stamps(10, 3.0)
     det, res = run(sc.frame, ts[:25])
     assert res[-1] is not None
+    assert det.cfg.hold_max_s > 0 and len(res[-1].candidates) > 0
     det.set_config(dataclasses.replace(det.cfg, min_contrast=1e5, map_threshold=1e5))
     r = det.process(sc.frame(ts[25]), ts[25])
-    assert r is not None and len(r.candidates) == 0          # threshold only: no reset
+    assert r is not None                                      # threshold only: no reset
+    # the kick is gone; the confirmed detection is held (hold.py) as the one candidate
+    assert len(r.candidates) == 1
+    det.set_config(dataclasses.replace(det.cfg, hold_max_s=0.0))
+    r = det.process(sc.frame(ts[26]), ts[26])
+    assert r is not None and len(r.candidates) == 0          # hold off: nothing passes
     det.set_config(dataclasses.replace(det.cfg, anchors_x=5))
-    assert det.process(sc.frame(ts[26]), ts[26]) is None     # geometry: reset
+    assert det.process(sc.frame(ts[27]), ts[27]) is None     # geometry: reset
 
 
 # --------------------------------------------------------------------------- paper modes

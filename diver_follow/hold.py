@@ -1,0 +1,154 @@
+"""Holding a kick detection between kicks: a median-flow box tracker (pure OpenCV/numpy).
+
+The kick finds the diver and tells it from other moving things, but a real diver glides,
+turns and kicks slowly, so the kick evidence comes and goes. ``KickHold`` follows the
+image region of a confirmed kick detection with pyramidal Lucas-Kanade optical flow
+(the median-flow idea of Kalal et al.: Shi-Tomasi corners inside the box, tracked forward
+and backward, those with a small forward-backward error vote, the box moves by their
+median displacement) and reports it while the kick is away. It never starts a hold on its
+own: a hold starts only from ``confirm`` kick detections near one another within
+``confirm_s``; it ends when the flow fails, when the box leaves the image, or when no kick
+has been seen inside it for ``max_s`` seconds. A new kick detection re-centres the hold
+(a kick far from the hold starts a new one once confirmed).
+
+Why by hand: OpenCV's own MedianFlow/CSRT trackers live in opencv-contrib, which the
+package does not depend on; what is needed here is about forty lines on top of
+``goodFeaturesToTrack`` and ``calcOpticalFlowPyrLK``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+#: the hold tracks on the luminance reduced to at most this width (px)
+HOLD_WIDTH = 320
+#: fewest flow points that must agree for a frame's step
+MIN_POINTS = 6
+#: largest forward-backward error of a voting point, in hold px
+MAX_FB_ERROR = 1.0
+_LK = dict(winSize=(15, 15), maxLevel=3,
+           criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+
+
+@dataclass(frozen=True)
+class HoldState:
+    """The held region: centre and size in source px, the last kick's stamp and score."""
+
+    cx: float
+    cy: float
+    w: float
+    h: float
+    kick_stamp: float
+    kick_score: float
+
+
+class KickHold:
+    """Follows the region of a confirmed kick detection between kicks.
+
+    ``step(luminance, stamp, kicks)`` takes the frame (HxW, any dtype OpenCV converts to
+    8-bit), its stamp (s) and this frame's kick detections as ``(x, y, w, h, score)`` in
+    source px (best first); it returns the held ``HoldState`` when a hold is active and
+    none of the frame's kicks lies inside it, else None.
+    """
+
+    def __init__(self, max_s: float = 8.0, confirm: int = 3, confirm_s: float = 1.0,
+                 near_frac: float = 0.6):
+        self.max_s = float(max_s)
+        self.confirm = int(confirm)
+        self.confirm_s = float(confirm_s)
+        self.near_frac = float(near_frac)
+        self.reset()
+
+    def reset(self) -> None:
+        self._prev: np.ndarray | None = None
+        self._scale = 1.0
+        self.state: HoldState | None = None
+        self._seeds: list[tuple[float, float, float, float]] = []   # (stamp, x, y, diag)
+
+    @property
+    def active(self) -> bool:
+        return self.state is not None
+
+    def _small(self, luminance: np.ndarray) -> np.ndarray:
+        img = np.asarray(luminance)
+        if img.dtype != np.uint8:
+            img = np.clip(np.nan_to_num(img.astype(np.float32)), 0, 255).astype(np.uint8)
+        h, w = img.shape[:2]
+        self._scale = min(1.0, HOLD_WIDTH / float(w))
+        if self._scale < 1.0:
+            img = cv2.resize(img, (max(8, int(round(w * self._scale))),
+                                   max(8, int(round(h * self._scale)))),
+                             interpolation=cv2.INTER_AREA)
+        return img
+
+    def _confirmed(self, stamp: float, x: float, y: float, diag: float) -> bool:
+        """Book a kick at (x, y); True once ``confirm`` kicks within ``confirm_s`` lie near
+        one another (each within ``near_frac`` of the box diagonal of the newest)."""
+        self._seeds = [s for s in self._seeds if 0.0 <= stamp - s[0] <= self.confirm_s]
+        self._seeds.append((stamp, x, y, diag))
+        near = [s for s in self._seeds
+                if math.hypot(s[1] - x, s[2] - y) <= self.near_frac * diag]
+        return len(near) >= self.confirm
+
+    def _flow(self, small: np.ndarray) -> tuple[float, float] | None:
+        """Median displacement (source px) of the held box from the previous frame."""
+        st, prev, k = self.state, self._prev, self._scale
+        if prev is None or prev.shape != small.shape:
+            return None
+        hh, ww = prev.shape
+        x0 = int(max(0, (st.cx - st.w / 2) * k))
+        x1 = int(min(ww, (st.cx + st.w / 2) * k))
+        y0 = int(max(0, (st.cy - st.h / 2) * k))
+        y1 = int(min(hh, (st.cy + st.h / 2) * k))
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            return None
+        mask = np.zeros_like(prev)
+        mask[y0:y1, x0:x1] = 255
+        p0 = cv2.goodFeaturesToTrack(prev, maxCorners=60, qualityLevel=0.01, minDistance=3,
+                                     mask=mask)
+        if p0 is None or len(p0) < MIN_POINTS:
+            return None
+        p1, s1, _ = cv2.calcOpticalFlowPyrLK(prev, small, p0, None, **_LK)
+        pb, s2, _ = cv2.calcOpticalFlowPyrLK(small, prev, p1, None, **_LK)
+        fb = np.linalg.norm((pb - p0).reshape(-1, 2), axis=1)
+        ok = (s1.ravel() == 1) & (s2.ravel() == 1) & (fb < MAX_FB_ERROR)
+        if int(ok.sum()) < MIN_POINTS:
+            return None
+        d = np.median((p1 - p0).reshape(-1, 2)[ok], axis=0) / k
+        if not np.all(np.isfinite(d)):
+            return None
+        return float(d[0]), float(d[1])
+
+    def step(self, luminance: np.ndarray, stamp: float, kicks) -> HoldState | None:
+        small = self._small(luminance)
+        h, w = luminance.shape[:2]
+        st = self.state
+        out = None
+        if st is not None:                       # move the hold with the flow
+            d = self._flow(small)
+            if d is None or stamp - st.kick_stamp > self.max_s:
+                st = None
+            else:
+                cx, cy = st.cx + d[0], st.cy + d[1]
+                st = (HoldState(cx, cy, st.w, st.h, st.kick_stamp, st.kick_score)
+                      if 0.0 <= cx < w and 0.0 <= cy < h else None)
+        if kicks:
+            hit = None if st is None else next(
+                (k for k in kicks
+                 if abs(k[0] - st.cx) <= st.w / 2 and abs(k[1] - st.cy) <= st.h / 2), None)
+            x, y, bw, bh, score = kicks[0] if hit is None else hit
+            if hit is not None:                  # the kick is back: re-centre on it
+                st = HoldState(x, y, st.w, st.h, stamp, score)
+            elif self._confirmed(stamp, x, y, math.hypot(bw, bh)):
+                st = HoldState(x, y, bw, bh, stamp, score)
+            elif st is not None:                 # a kick elsewhere: keep holding this one
+                out = st
+        elif st is not None:
+            out = st
+        self.state = st
+        self._prev = small
+        return out
