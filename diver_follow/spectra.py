@@ -326,6 +326,11 @@ class SpectraResult:
     candidates: np.ndarray  # (C,) int32 indices into K, best first, passing the threshold
     frame_rate: float       # measured from stamps
     status: str             # "ok" or the reason there are no detections
+    maps: dict | None = None  # only with DirectionalDetector.keep_maps (map mode): cue name
+    #                         -> 2-D float32 array over the whole source image on a regular
+    #                         grid, pixel (i, j) = source ((j+0.5) W/map_w, (i+0.5) H/map_h);
+    #                         "score" = the final map the candidates are thresholded on;
+    #                         NaN = a place not scored in this frame
 
 
 @dataclass(frozen=True)
@@ -667,6 +672,7 @@ class DirectionalDetector:
         self.set_reference(reference)
         self._geo: _Geometry | None = None
         self.timing: dict[str, float] = {}
+        self.keep_maps = False   # True: map-mode results carry SpectraResult.maps
         self.reset()
 
     # ------------------------------------------------------------------ public API
@@ -1021,7 +1027,10 @@ class DirectionalDetector:
             amplitude=amp,
             band_energy=sc["band_energy"], ratio=sc["ratio"], similarity=sc["similarity"],
             kick_hz=sc["kick_hz"], score=sc["score"], candidates=sc["candidates"],
-            frame_rate=float(rate), status=status)
+            frame_rate=float(rate), status=status,
+            maps=({**self._maps, "score": np.where(self._maps_off, np.nan,
+                                                   self.last_metrics["map"])}
+                  if self.keep_maps and cfg.scoring == "map" else None))
 
     def _geo_tables(self) -> dict:
         """Per-geometry result tables (K x 2 end positions, displacements, direction and
@@ -1477,6 +1486,12 @@ class DirectionalDetector:
             self._seed_boost(raw, unfaded, timing, op_peak, op_valid)
             raw[off] = 0.0
         self._map_metrics = {"map_band": eb, "map_low": el, "map_all": ea, "map_raw": raw}
+        if self.keep_maps:       # the cues as they enter raw; NaN where not scored
+            fade = (_low_fade(el / ea_f, cfg.map_max_low) if k0 and cfg.map_max_low < 1.0
+                    else np.ones_like(frac))
+            self._maps = {k: np.where(off, np.nan, v).astype(np.float32) for k, v in (
+                ("kick_fraction", frac), ("contrast", contrast), ("fade", fade))}
+            self._maps_off = off
         # smoothing in scene-fixed coordinates
         ema = self._map_ema
         egoi = self._megoi[head].copy()
