@@ -100,10 +100,11 @@ def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, vide
 
 
 def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
-               limit=None) -> TrackRun:
+               limit=None, pipeline: Pipeline | None = None, on_step=None) -> TrackRun:
     """The offline loop over ``(index, stamp, image)``: the same detector and tracker
-    objects the nodes run, one call each per frame."""
-    pipe = Pipeline(params_file=params)
+    objects the nodes run, one call each per frame. ``pipeline`` replaces the one built
+    from ``params``; ``on_step(index, image, StepOutput)`` is called after every frame."""
+    pipe = pipeline if pipeline is not None else Pipeline(params_file=params)
     run = TrackRun()
     writer = None
     bar = progress or Progress(None, False)
@@ -129,6 +130,8 @@ def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
                 "direction": est.direction if has and est.direction >= 0 else ""})
             if out.spectra is not None:
                 _keep_best(run, out.spectra, i)
+            if on_step is not None:
+                on_step(i, img, out)
             if video is not None:
                 writer = _write_video_frame(writer, video, img, out, video_fps)
             bar.update(run.frames, f"{est.state}")
