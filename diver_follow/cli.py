@@ -64,9 +64,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", default=None, help="error-over-time plot (.png)")
 
     s = sub.add_parser("results", help="evaluate every shipped bag and generated scene type "
-                       "(the README's results table)")
+                       "(the README's results table), or with --footage a folder of clips")
     s.add_argument("--seconds", type=float, default=20.0, help="generated scene length")
-    s.add_argument("--json", action="store_true")
+    s.add_argument("--json", action="store_true", help="print JSON instead of Markdown")
+    s.add_argument("--params", default=None, help="parameter YAML (the nodes' format)")
+    s.add_argument("--footage", default=None, metavar="DIR",
+                   help="score every clip folder in DIR (clip.mp4 or frames/, gt.txt in "
+                   "MOTChallenge format, empty = no diver) with this detector and the "
+                   "baselines (the paper's two modes, an always-centre tracker)")
+    s.add_argument("--fps", type=float, default=None,
+                   help="with --footage: frame rate for clips that state none (no fps.txt, "
+                   "no 'fps: N' in info.md, not in the video)")
+    s.add_argument("--out", default=None, metavar="OUT.md", help="also write the Markdown "
+                   "table to this file")
+    s.add_argument("--roc", default=None, metavar="ROC.png",
+                   help="with --footage: plot score distributions and ROC curves per cue "
+                   "(clips and generated scenes) and add AUCs and thresholds to the table")
+    s.add_argument("--roc-seconds", type=float, default=8.0,
+                   help="length of each generated scene in the ROC (s)")
 
     s = sub.add_parser("synth", help="generate SYNTHETIC dive footage with ground truth")
     s.add_argument("--list", action="store_true", help="list scene types")
@@ -216,9 +231,24 @@ def _detector_window(params) -> float:
 
 
 def cmd_results(a):
-    from diver_follow.results import results_table
+    if a.footage is None:
+        if a.roc or a.fps is not None or a.out:
+            raise SystemExit("diver-follow results: --roc, --fps and --out need --footage DIR")
+        from diver_follow.results import results_table
 
-    print(results_table(seconds=a.seconds, as_json=a.json))
+        print(results_table(seconds=a.seconds, as_json=a.json, params=a.params))
+        return 0
+    from diver_follow import dataset, separation
+
+    res = dataset.dataset_results(a.footage, params=a.params, fps=a.fps, roc=bool(a.roc),
+                                  scene_seconds=a.roc_seconds, log=dataset.stderr_log)
+    if a.roc:
+        separation.plot_separation(res["_samplers"], a.roc)
+    md = dataset.format_markdown(res)
+    if a.out:
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(md + "\n")
+    print(dataset.to_json(res) if a.json else md)
     return 0
 
 
