@@ -170,7 +170,7 @@ def test_bootstrap_then_a_result_every_frame():
     assert [f.name for f in dataclasses.fields(SpectraResult)] == [
         "stamp", "image_size", "freqs", "start", "end", "centre", "direction", "velocity",
         "amplitude", "band_energy", "ratio", "similarity", "kick_hz", "score", "candidates",
-        "frame_rate", "status"]
+        "frame_rate", "status", "maps"]
     k, f = r.amplitude.shape
     cfg = DetectorConfig()
     assert k == cfg.anchors_x * cfg.anchors_y * 17
