@@ -2,7 +2,10 @@
 
 Scenes imitate the pool and open-ocean footage of Sattar & Dudek's diver-following work
 (768x576, ~10 fps, lossy compression): a scuba diver with a 1-2 Hz flutter kick, lane
-markers, caustics, haze, particles, camera shake, and negatives without a diver.
+markers, caustics, haze, particles, camera shake, and negatives without a diver; and what
+filmed dive clips show: a close diver cut by the edges of a following hand-held camera,
+slow kicks, freedivers with long fins or a monofin, backlit silhouettes, fish schools
+over a reef, dolphins, camera shake inside the kick band.
 """
 
 from .camera import Camera, CameraPose
@@ -12,7 +15,9 @@ from .scene import (
     BoxObject,
     BubbleStream,
     CameraPath,
+    DiveLine,
     DiverSpec,
+    Dolphin,
     FishSchool,
     HullShadow,
     Kelp,
@@ -40,7 +45,9 @@ __all__ = [
     "Camera",
     "CameraPath",
     "CameraPose",
+    "DiveLine",
     "DiverSpec",
+    "Dolphin",
     "DiverTruth",
     "FishSchool",
     "Frame",

@@ -1,6 +1,7 @@
-"""3D things in the synthetic water: a scuba diver with a flutter kick, bubbles, kelp,
-fish, a rigid box. Each builds a ``Drawable`` (world points + primitives) for a time t;
-``render.py`` projects and draws them. Nothing here is filmed: it is all modelled.
+"""3D things in the synthetic water: a scuba diver or freediver (flutter kick, long
+bifins or a monofin), bubbles, kelp, fish, dolphins, a dive line, a rigid box. Each builds
+a ``Drawable`` (world points + primitives) for a time t; ``render.py`` projects and draws
+them. Nothing here is filmed: it is all modelled.
 """
 
 from __future__ import annotations
@@ -11,7 +12,16 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from .scene import BoxObject, BubbleStream, DiverSpec, FishSchool, Kelp, path_position
+from .scene import (
+    BoxObject,
+    BubbleStream,
+    DiveLine,
+    DiverSpec,
+    Dolphin,
+    FishSchool,
+    Kelp,
+    path_position,
+)
 
 TWO_PI = 2.0 * math.pi
 UP = np.array([0.0, -1.0, 0.0])  # world "up" (Y is depth, positive down)
@@ -89,9 +99,18 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 1e-9 else v
 
 
-def body_axes(heading: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(forward, up, right) of a swimmer whose back faces the surface."""
+def body_axes(
+    heading: np.ndarray, back: Optional[tuple[float, float, float]] = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(forward, up, right) of a swimmer whose back faces the surface, or faces ``back``
+    (a world direction, made perpendicular to the heading) when that is given."""
     f = _unit(np.asarray(heading, dtype=np.float64))
+    if back is not None:
+        b = np.asarray(back, dtype=np.float64)
+        u = b - float(b @ f) * f
+        if np.linalg.norm(u) > 1e-3:
+            u = _unit(u)
+            return f, u, _cross(f, u)
     u = UP - float(UP @ f) * f
     if np.linalg.norm(u) < 1e-3:
         u = np.array([0.0, 0.0, -1.0]) - float(f[2] * -1.0) * f
@@ -105,7 +124,8 @@ def _tint(c, k: float) -> tuple[float, float, float]:
 
 
 class DiverModel:
-    """A scuba diver: torso, BCD, head, tank, arms, two legs with fins in antiphase."""
+    """A diver: torso, BCD, head, tank (scuba), arms, two legs with fins in antiphase
+    (or one monofin kicking in phase, with a whole-body wave)."""
 
     def __init__(self, spec: DiverSpec, rng: np.random.Generator):
         self.spec = spec
@@ -148,7 +168,7 @@ class DiverModel:
         return TWO_PI * f0 * (t + mod / w) + self.phase0
 
     def mouth(self, t: float) -> np.ndarray:
-        f, u, _s = body_axes(self.heading(t)[0])
+        f, u, _s = body_axes(self.heading(t)[0], self.spec.back)
         return self.position(t) + self.spec.scale * (0.86 * f - 0.02 * u)
 
     def breath_times(self, t0: float, t1: float) -> list[tuple[int, float]]:
@@ -168,24 +188,29 @@ class DiverModel:
         k = sp.scale
         th = self.kick_phase(t)
         heading, _speed = self.heading(t)
-        f, u, s = body_axes(heading)
+        f, u, s = body_axes(heading, sp.back)
         trim = 0.05 + 0.015 * math.sin(2 * th + 0.5)
+        if sp.undulation:
+            trim += sp.undulation * 0.2 * math.sin(th + 1.6)
         f, u = math.cos(trim) * f + math.sin(trim) * u, math.cos(trim) * u - math.sin(trim) * f
         roll = 0.05 * math.sin(th + 0.3)
         u = math.cos(roll) * u + math.sin(roll) * s
         s = _cross(f, u)
         hip = self.position(t) + 0.01 * k * math.sin(2 * th) * u
+        if sp.undulation:
+            hip = hip + sp.undulation * 0.07 * k * math.sin(th) * u
 
         b = _Builder()
         suit, bcd, tank, fins = sp.suit, sp.bcd, sp.tank, sp.fins
         shoulder = hip + k * (0.52 * f + 0.03 * u)
         b.cap(hip - 0.02 * k * f, hip + 0.2 * k * f, 0.15 * k, 0.165 * k, suit, 0.8)
         b.cap(hip + 0.18 * k * f, shoulder, 0.18 * k, 0.2 * k, bcd, 0.85)
-        b.cap(
-            hip + k * (0.1 * f + 0.24 * u), hip + k * (0.6 * f + 0.24 * u), 0.09 * k, 0.09 * k,
-            tank, 1.0,
-        )
-        b.ball(hip + k * (0.66 * f + 0.25 * u), 0.045 * k, _tint(tank, 0.6), 1.0)
+        if sp.scuba:
+            b.cap(
+                hip + k * (0.1 * f + 0.24 * u), hip + k * (0.6 * f + 0.24 * u), 0.09 * k,
+                0.09 * k, tank, 1.0,
+            )
+            b.ball(hip + k * (0.66 * f + 0.25 * u), 0.045 * k, _tint(tank, 0.6), 1.0)
         head = hip + k * (0.77 * f + 0.06 * u)
         b.ball(head, 0.11 * k, suit, 0.85)
         b.ball(head + k * (0.085 * f - 0.02 * u), 0.06 * k, (0.35, 0.32, 0.3), 0.9, False)
@@ -197,9 +222,13 @@ class DiverModel:
             b.cap(el, ha, 0.05 * k, 0.04 * k, suit, 0.8)
 
         amp = sp.kick_amp
+        mono = sp.monofin
+        fl = sp.fin_length
         keys: dict[str, int] = {}
         for leg, (side, ph) in enumerate(((-1.0, th), (1.0, th + math.pi))):
             grp = "L" if leg == 0 else "R"
+            if mono:
+                ph = th
             a_h = -0.05 + 0.12 * amp * math.sin(ph)
             a_k = 0.14 + 0.2 * amp * (0.5 + 0.5 * math.sin(ph - 1.2))
             a_s = a_h + a_k
@@ -209,27 +238,41 @@ class DiverModel:
             def d(a: float) -> np.ndarray:
                 return -math.cos(a) * f + math.sin(a) * u
 
-            hp = hip + k * (side * 0.1 * s)
-            kn = hp + k * (0.44 * d(a_h) + side * 0.03 * s)
-            an = kn + k * (0.42 * d(a_s) + side * 0.03 * s)
+            if mono:  # legs together
+                hp = hip + k * (side * 0.08 * s)
+                kn = hp + k * (0.44 * d(a_h) - side * 0.02 * s)
+                an = kn + k * (0.42 * d(a_s) - side * 0.02 * s)
+            else:
+                hp = hip + k * (side * 0.1 * s)
+                kn = hp + k * (0.44 * d(a_h) + side * 0.03 * s)
+                an = kn + k * (0.42 * d(a_s) + side * 0.03 * s)
             b.cap(hp, kn, 0.085 * k, 0.065 * k, suit, 0.8, group=grp)
             b.cap(kn, an, 0.06 * k, 0.045 * k, suit, 0.8, group=grp)
             df, dt = d(a_f), d(a_t)
-            splay = side * 0.3
+            splay = 0.0 if mono else side * 0.3
             sl = math.cos(splay) * s + math.sin(splay) * u
-            mid = an + k * 0.28 * df
-            tip = mid + k * 0.30 * dt
+            mid = an + k * 0.28 * fl * df
+            tip = mid + k * 0.30 * fl * dt
             n1 = _cross(df, sl)
             n2 = _cross(dt, sl)
             sh1 = 0.3 + 0.75 * abs(float(n1 @ LIGHT))
             sh2 = 0.3 + 0.75 * abs(float(n2 @ LIGHT))
             w0, w1, w2 = 0.05 * k, 0.095 * k, 0.115 * k
-            r_ids = b.poly(
-                [an - w0 * sl, an + w0 * sl, mid + w1 * sl, mid - w1 * sl], fins, sh1, grp
-            )
-            t_ids = b.poly(
-                [mid - w1 * sl, mid + w1 * sl, tip + w2 * sl, tip - w2 * sl], fins, sh2, grp
-            )
+            if sp.fin_width != 1.0:
+                w0, w1, w2 = w0 * sp.fin_width, w1 * sp.fin_width, w2 * sp.fin_width
+            if mono:  # each half of the one blade reaches out from its ankle
+                o1, o2 = side * w1, side * w2
+                r_ids = b.poly([an - w0 * sl, an + w0 * sl, mid + (o1 + w1) * sl,
+                                mid + (o1 - w1) * sl], fins, sh1, grp)
+                t_ids = b.poly([mid + (o1 - w1) * sl, mid + (o1 + w1) * sl,
+                                tip + (o2 + w2) * sl, tip + (o2 - w2) * sl], fins, sh2, grp)
+            else:
+                r_ids = b.poly(
+                    [an - w0 * sl, an + w0 * sl, mid + w1 * sl, mid - w1 * sl], fins, sh1, grp
+                )
+                t_ids = b.poly(
+                    [mid - w1 * sl, mid + w1 * sl, tip + w2 * sl, tip - w2 * sl], fins, sh2, grp
+                )
             rail_c = _tint(fins, 0.45)
             b.rail([r_ids[0], r_ids[3], t_ids[3]], 0.012 * k, rail_c, 0.8, grp)
             b.rail([r_ids[1], r_ids[2], t_ids[2]], 0.012 * k, rail_c, 0.8, grp)
@@ -367,9 +410,18 @@ class FishModel:
         b = _Builder()
         wan = 0.25 * np.sin(TWO_PI * self.f_wan * t + self.ph[:, :3])
         dwan = 0.25 * TWO_PI * self.f_wan * np.cos(TWO_PI * self.f_wan * t + self.ph[:, :3])
+        off, vmill = self.off, None
+        if sp.mill:  # the school turns about its vertical axis, each fish along its circle
+            ca, sa = math.cos(sp.mill * t), math.sin(sp.mill * t)
+            x, z = self.off[:, 0], self.off[:, 2]
+            off = np.stack([ca * x + sa * z, self.off[:, 1], -sa * x + ca * z], axis=1)
+            vmill = sp.mill * np.stack([off[:, 2], np.zeros(sp.count), -off[:, 0]], axis=1)
         for i in range(sp.count):
-            p = c + self.off[i] + wan[i]
-            h = _unit(v + dwan[i] * 0.6)
+            p = c + off[i] + wan[i]
+            hv = v + dwan[i] * 0.6
+            if vmill is not None:
+                hv = hv + vmill[i]
+            h = _unit(hv)
             f, u, s = body_axes(h)
             L = float(self.size[i])
             wig = 0.22 * L * math.sin(TWO_PI * self.f_tail[i] * t + self.ph[i, 3])
@@ -416,3 +468,70 @@ class BoxModel:
             col = sp.top_colour if float(n @ UP) > 0.5 else sp.colour
             b.poly([corners[k] for k in keys], col, shade, normal=tuple(float(x) for x in n))
         return b.build("box")
+
+
+class DolphinModel:
+    """A dolphin: a chain of tapering capsules carrying a vertical travelling wave whose
+    amplitude grows toward the tail, flukes pitching with the wave, a dorsal fin."""
+
+    SEGMENTS = 8
+
+    def __init__(self, spec: Dolphin, rng: np.random.Generator):
+        self.spec = spec
+        self.ph = float(rng.uniform(0, TWO_PI))
+        self.bank = float(rng.uniform(-0.15, 0.15))
+
+    def drawable(self, t: float) -> Drawable:
+        sp = self.spec
+        L = sp.length
+        c = path_position(sp.path, t)
+        v = path_position(sp.path, t + 0.5) - path_position(sp.path, t - 0.5)
+        f, u, s = body_axes(v if float(np.linalg.norm(v)) > 1e-6 else np.array([0.0, 0.0, 1.0]))
+        u = math.cos(self.bank) * u + math.sin(self.bank) * s
+        s = _cross(f, u)
+        th = TWO_PI * sp.tail_hz * t + self.ph
+        q = np.linspace(0.0, 1.0, self.SEGMENTS + 1)  # 0 = beak, 1 = fluke notch
+        wave = sp.tail_amp * L * (0.12 + q**2.2) * np.sin(th - 2.2 * q)
+        pts = c + ((0.42 - q) * L)[:, None] * f + wave[:, None] * u
+        rad = L * (0.018 + 0.095 * np.sin(np.pi * np.clip(0.06 + 1.02 * q, 0.0, 1.0)) ** 0.7)
+        b = _Builder()
+        col = sp.colour
+        b.cap(pts[0] + 0.07 * L * f, pts[0], 0.018 * L, 0.03 * L, col, 0.9, False)  # beak
+        for j in range(self.SEGMENTS):
+            b.cap(pts[j], pts[j + 1], float(rad[j]), float(rad[j + 1]), col, 0.9, False)
+        tail = _unit(pts[-1] - pts[-2])
+        beat = 0.55 * math.cos(th - 2.6)
+        fd = _unit(math.cos(beat) * tail + math.sin(beat) * u)
+        root = pts[-1]
+        b.poly([root - 0.03 * L * s, root + 0.03 * L * s, root + 0.15 * L * s + 0.10 * L * fd,
+                root + 0.02 * L * fd, root - 0.15 * L * s + 0.10 * L * fd], col, 0.75)
+        j = 3
+        base0, base1 = pts[j] + 0.8 * rad[j] * u, pts[j + 1] + 0.8 * rad[j + 1] * u
+        b.poly([base0, base1, base1 + 0.11 * L * u - 0.05 * L * f], _tint(col, 0.8), 0.8)
+        for side in (-1.0, 1.0):
+            pa = pts[2] + 0.7 * rad[2] * (side * s - 0.4 * u)
+            b.poly([pa, pa - 0.06 * L * f, pa + side * 0.12 * L * s - 0.09 * L * f - 0.04 * L * u],
+                   col, 0.7)
+        return b.build("dolphin")
+
+
+class DiveLineModel:
+    """A vertical rope in 1 m segments, swaying slowly in the current."""
+
+    def __init__(self, spec: DiveLine, rng: np.random.Generator):
+        self.spec = spec
+        self.ph = rng.uniform(0, TWO_PI, 2)
+        self.f = rng.uniform(0.04, 0.09, 2)
+
+    def drawable(self, t: float) -> Drawable:
+        sp = self.spec
+        n = max(1, int(math.ceil(sp.bottom - sp.top)))
+        y = np.linspace(sp.top, sp.bottom, n + 1)
+        w = (y - sp.top) / max(sp.bottom - sp.top, 1e-6)
+        dx = sp.sway * w * math.sin(TWO_PI * self.f[0] * t + self.ph[0])
+        dz = sp.sway * w * math.sin(TWO_PI * self.f[1] * t + self.ph[1])
+        pts = np.stack([sp.x + dx, y, sp.z + dz], axis=1)
+        b = _Builder()
+        for j in range(n):
+            b.cap(pts[j], pts[j + 1], sp.radius, sp.radius, sp.colour, 1.0, highlight=False)
+        return b.build("line")

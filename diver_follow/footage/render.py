@@ -29,7 +29,9 @@ from .camera import Camera, CameraPose
 from .objects import (
     BoxModel,
     BubbleBursts,
+    DiveLineModel,
     DiverModel,
+    DolphinModel,
     Drawable,
     FishModel,
     KelpModel,
@@ -37,6 +39,8 @@ from .objects import (
 from .scene import (
     BoxObject,
     BubbleStream,
+    DiveLine,
+    Dolphin,
     FishSchool,
     HullShadow,
     Kelp,
@@ -129,6 +133,54 @@ def _caustic_texture(seed: int, n: int = 192, period: float = 3.0):
     return np.ascontiguousarray(c.astype(np.float32)), n, period
 
 
+@lru_cache(maxsize=8)
+def _reef_texture(seed: int, n: int = 640, period: float = 3.2):
+    """A tileable coral-reef albedo (BGR uint8 = albedo x 255, ``period`` metres square,
+    n x n texels) and the same blurred to ~3 cm (float32), for distant pixels. Coral
+    patches of several hues with fine structure and dark crevices over pale sand,
+    hill-shaded from a height field."""
+    r = np.random.default_rng(seed)
+    k = np.hypot(*np.meshgrid(np.fft.fftfreq(n) * n, np.fft.fftfreq(n) * n))
+
+    def noise(slope: float, kmax: float) -> np.ndarray:
+        amp = np.where((k > 0) & (k <= kmax), np.maximum(k, 1.0) ** -slope, 0.0)
+        z = amp * (r.standard_normal((n, n)) + 1j * r.standard_normal((n, n)))
+        f = np.fft.ifft2(z).real
+        return (f - f.mean()) / (f.std() + 1e-12)
+
+    cover = noise(1.5, 60.0)
+    hue = noise(1.3, 40.0)
+    detail = noise(0.8, n / 6)
+    crev = noise(1.0, 90.0)
+    height = 0.7 * cover + 0.5 * noise(1.1, n / 5)
+    gx = (np.roll(height, -1, 1) - np.roll(height, 1, 1)) * 0.5
+    gz = (np.roll(height, -1, 0) - np.roll(height, 1, 0)) * 0.5
+    g = gx * 0.55 + gz * 0.35
+    shade = np.clip(1.0 + 0.8 * g / (g.std() + 1e-12) * 0.35, 0.45, 1.5)
+    m = np.clip((cover + 0.2) / 0.6, 0.0, 1.0)
+    sand = np.array([0.60, 0.66, 0.70])
+    palette = np.array([
+        [0.42, 0.22, 0.38],  # purple
+        [0.16, 0.38, 0.55],  # ochre
+        [0.22, 0.36, 0.28],  # brown-green
+        [0.45, 0.42, 0.72],  # pink
+        [0.30, 0.30, 0.30],  # grey rock
+    ])
+    hq = np.clip((hue + 2.0) / 4.0, 0.0, 0.999) * (len(palette) - 1)
+    i0 = hq.astype(np.int64)
+    a = (hq - i0)[..., None]
+    coral = palette[i0] * (1.0 - a) + palette[np.minimum(i0 + 1, len(palette) - 1)] * a
+    coral = coral * np.clip(0.75 + 0.3 * detail, 0.35, 1.3)[..., None]
+    coral = coral * np.where(np.abs(crev) < 0.18, 0.35, 1.0)[..., None]
+    sand_t = sand * np.clip(0.95 + 0.06 * detail, 0.8, 1.1)[..., None]
+    alb = sand_t * (1.0 - m[..., None]) + coral * m[..., None]
+    alb = np.clip(alb * shade[..., None], 0.02, 0.95).astype(np.float32)
+    big = np.tile(alb, (3, 3, 1))
+    coarse = cv2.GaussianBlur(big, (0, 0), 6.0)[n:2 * n, n:2 * n]
+    fine = np.clip(alb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return fine, np.ascontiguousarray(coarse), n, period
+
+
 @dataclass
 class _Sprite:
     x0: int
@@ -196,6 +248,8 @@ class World:
         self._shake_p = r.uniform(0, TWO_PI, (6, 6))
         a = 1.0 / np.sqrt(self._shake_f)
         self._shake_a = a / a.sum(axis=1, keepdims=True)
+        r = rng(18)
+        self._tremor_p = r.uniform(0, TWO_PI, (len(self.spec.camera.tremor), 2))
         r = rng(13)
         self._light_f = r.uniform(0.03, 0.3, 4)
         self._light_p = r.uniform(0, TWO_PI, 4)
@@ -216,6 +270,8 @@ class World:
         self._ray_a = r.uniform(0.4, 1.0, 7)
         self._ray_v = r.uniform(-0.02, 0.02, 7)
         self._ray_f = r.uniform(0.05, 0.2, 7)
+        self._reef_seed = int(rng(19).integers(0, 2**31 - 1))
+        self._reef_tex = None
         r = rng(16)
         n = wat.particles
         self._pbox = np.array([11.0, 7.0, 12.0])
@@ -236,6 +292,8 @@ class World:
         self._kelp: list[KelpModel] = []
         self._fish: list[FishModel] = []
         self._streams: list[tuple[BubbleBursts, BubbleStream, float]] = []
+        self._dolphins: list[DolphinModel] = []
+        self._lines: list[DiveLineModel] = []
         for i, obj in enumerate(self.spec.objects):
             r = rng(300 + i)
             if isinstance(obj, BoxObject):
@@ -250,6 +308,10 @@ class World:
             elif isinstance(obj, BubbleStream):
                 self._streams.append((BubbleBursts(self.seed, 400 + i, obj), obj,
                                       float(r.uniform(0, 1))))
+            elif isinstance(obj, Dolphin):
+                self._dolphins.append(DolphinModel(obj, r))
+            elif isinstance(obj, DiveLine):
+                self._lines.append(DiveLineModel(obj, r))
             else:
                 raise TypeError(f"unknown scene object {obj!r}")
 
@@ -268,21 +330,27 @@ class World:
         s = float(np.sum(np.sin(TWO_PI * self._light_f * t + self._light_p))) / 4.0
         return 1.0 + self.spec.water.light_var * s
 
-    def diver_position(self, diver_id: int, t: Optional[float] = None) -> np.ndarray:
-        t = self.t if t is None else t
+    def _diver(self, diver_id: int) -> DiverModel:
         for d in self.divers:
             if d.spec.id == diver_id:
-                return d.position(t)
+                return d
         raise KeyError(f"no diver with id {diver_id}")
+
+    def diver_position(self, diver_id: int, t: Optional[float] = None) -> np.ndarray:
+        t = self.t if t is None else t
+        return self._diver(diver_id).position(t)
 
     def scripted_camera(self, t: Optional[float] = None) -> CameraPose:
         """The scene's own camera pose at time ``t`` (default: now)."""
         t = self.t if t is None else t
         cp = self.spec.camera
         s0 = cp.start
-        x = s0.x + cp.velocity[0] * t
-        y = s0.y + cp.velocity[1] * t
-        z = s0.z + cp.velocity[2] * t
+        if cp.path is not None:
+            x, y, z = (float(v) for v in path_position(cp.path, t))
+        else:
+            x = s0.x + cp.velocity[0] * t
+            y = s0.y + cp.velocity[1] * t
+            z = s0.z + cp.velocity[2] * t
         yaw = s0.yaw + cp.yaw_rate * t + cp.pan_amp * math.sin(TWO_PI * cp.pan_hz * t)
         if cp.sway_amp:
             sw = cp.sway_amp * math.sin(TWO_PI * cp.sway_hz * t)
@@ -298,10 +366,20 @@ class World:
             x += cp.shake_pos * sh[3]
             y += cp.shake_pos * sh[4]
             z += cp.shake_pos * sh[5]
-        if cp.follow is not None and cp.follow_gain:
-            p = self.diver_position(cp.follow, t - cp.follow_lag)
-            bearing = math.atan2(p[0] - x, p[2] - z)
-            yaw += cp.follow_gain * float(_wrap(bearing - yaw))
+        if cp.follow is not None and (cp.follow_gain or cp.follow_pitch_gain):
+            tl = t - cp.follow_lag
+            p = self.diver_position(cp.follow, tl)
+            if cp.follow_lead:
+                p = p + cp.follow_lead * self._diver(cp.follow).heading(tl)[0]
+            if cp.follow_gain:
+                bearing = math.atan2(p[0] - x, p[2] - z)
+                yaw += cp.follow_gain * float(_wrap(bearing - yaw))
+            if cp.follow_pitch_gain:  # toward the diver's elevation; bob and shake stay on top
+                elev = math.atan2(p[1] - y, math.hypot(p[0] - x, p[2] - z))
+                pitch += cp.follow_pitch_gain * (elev - s0.pitch)
+        for j, (amp, hz) in enumerate(cp.tremor):
+            yaw += amp * math.sin(TWO_PI * hz * t + self._tremor_p[j, 0])
+            pitch += amp * math.sin(TWO_PI * hz * t + self._tremor_p[j, 1])
         return CameraPose(float(x), float(y), float(z), float(yaw), float(pitch), float(roll),
                           float(s0.zoom))
 
@@ -328,6 +406,9 @@ class World:
                 a = self._ray_a[i] * (0.7 + 0.3 * wob)
                 val += a * np.exp(-((_wrap(az - c) / self._ray_w[i]) ** 2))
             g = g * (1.0 + wat.god_rays * val * np.clip(0.35 + 1.3 * elev, 0.0, 1.0))
+        if wat.sun:  # Snell's window: the bright surface within ~48 degrees of the zenith
+            window = 1.0 / (1.0 + np.exp(-(elev - 0.68) / 0.04))
+            g = g * (1.0 + wat.sun * window * (0.5 + 0.5 * np.exp(-(1.0 - elev) / 0.08)))
         veil_lo = (g[..., None] * veil).astype(np.float32)
 
         fd = wat.floor_depth
@@ -398,6 +479,11 @@ class World:
             prod = cv2.cvtColor(cv2.multiply(ax4, Bf), cv2.COLOR_BGRA2BGR)
             prod = cv2.multiply(prod, cv2.merge([gz, gz, gz]))
             cv2.add(rows_out, prod, dst=rows_out)
+        elif wat.kind == "reef":
+            Bm = (trans * (light[..., None] * E)).astype(np.float32)
+            Bf = cv2.resize(Bm, (W, H), interpolation=cv2.INTER_LINEAR)[r0:]
+            cv2.add(rows_out, cv2.multiply(self._reef_albedo(Xf, Zf, X, Z, fmax, r0), Bf),
+                    dst=rows_out)
         else:
             alb_lo, amp_lo = self._sea_albedo_lo(X, Z, fmax)
             Bm = (trans * (light[..., None] * E) * alb_lo).astype(np.float32)
@@ -459,6 +545,35 @@ class World:
         gz = cv2.remap(lut_z, q, levz, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         return ax4, gz
 
+    def _reef_albedo(self, Xf, Zf, X, Z, fmax, r0: int) -> np.ndarray:
+        """Full-resolution reef albedo (BGR float32) at the floor points ``Xf, Zf`` (image
+        rows from ``r0``; ``X, Z, fmax`` the low-resolution floor points and footprints):
+        the fine texture where a pixel covers under 13 mm of the bottom, fading to the
+        blurred one (looked up at low resolution) by 25 mm, so distant reef does not alias."""
+        W, H = self.size
+        if self._reef_tex is None:
+            self._reef_tex = _reef_texture(self._reef_seed)
+        fine, coarse, n, per = self._reef_tex
+
+        def texel(P, dtype):
+            q = P * dtype(1.0 / per)
+            q -= np.floor(q)
+            q *= dtype(n)
+            return q.astype(np.float32, copy=False)
+
+        a = cv2.remap(fine, texel(Xf, np.float32), texel(Zf, np.float32), cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_WRAP).astype(np.float32)
+        a *= np.float32(1.0 / 255.0)
+        b = cv2.remap(coarse, texel(X, np.float64), texel(Z, np.float64), cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_WRAP)
+        b = cv2.resize(b, (W, H), interpolation=cv2.INTER_LINEAR)[r0:]
+        fade = np.clip((0.025 - fmax) / 0.012, 0.0, 1.0).astype(np.float32)
+        fade = cv2.resize(fade, (W, H), interpolation=cv2.INTER_LINEAR)[r0:]
+        a -= b
+        a *= cv2.merge([fade, fade, fade])
+        a += b
+        return a
+
     def _sea_albedo_lo(self, X, Z, fmax):
         wat = self.spec.water
         (sk, sp) = self._stain
@@ -486,6 +601,10 @@ class World:
             out.extend(kp.drawables(t))
         for fm in self._fish:
             out.append(fm.drawable(t))
+        for dm in self._dolphins:
+            out.append(dm.drawable(t))
+        for ln in self._lines:
+            out.append(ln.drawable(t))
         for bb, st, ph in self._streams:
             rel = []
             per = st.period_s
@@ -536,6 +655,8 @@ class World:
         alb = np.array([p.albedo for p in prims], dtype=np.float64) * shade[:, None]
         tr = np.exp(-beta[None, :] * dmean[:, None])
         E = wat.light * np.exp(-beta[None, :] * np.clip(ymean, 0.0, None)[:, None])
+        if wat.object_light != 1.0:
+            E = E * wat.object_light
         cu = float(np.clip(np.median(uv[:, 0]), 0, W - 1))
         cv_ = float(np.clip(np.median(uv[:, 1]), 0, H - 1))
         B = veil_lo[min(self._hl - 1, int(cv_ / H * self._hl)),

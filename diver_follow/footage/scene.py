@@ -7,12 +7,18 @@ Y depth (down), Z forward; see ``camera.py``.
 
 The stock scenes in ``SCENES`` imitate the two kinds of footage in Sattar & Dudek's
 diver-tracking paper (pool and open ocean, 768x576, about 10 fps, lossy compression):
-each keeps the nuisances that made the real footage hard.
+each keeps the nuisances that made the real footage hard. A second set imitates what
+filmed dive clips show and the first set lacks: a diver close to a hand-held camera
+that follows it (cut by the image edges, a slow kick, camera bob in the kick band),
+freedivers on a line with long bifins or a monofin, backlit finned swimmers, and
+negatives with a milling fish school over a reef, dolphins, and a pool pan with a
+shake inside the kick band. They are generated too, not filmed.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 from typing import Optional, Union
 
 import numpy as np
@@ -31,6 +37,15 @@ class DiverSpec:
     The legs kick in antiphase; ``kick_amp`` scales the sweep. ``bubbles`` releases an
     exhalation burst every ``breath_s`` seconds from the regulator (they rise outside
     the diver's truth box). ``facing`` is the heading used while the diver hovers.
+
+    ``fin_length`` / ``fin_width`` scale the fin blades (freediving bifins are about 2x
+    a scuba fin). ``monofin`` joins the legs into one blade kicking in phase (a dolphin
+    kick). ``undulation`` (0..1.5) adds a whole-body wave at the kick frequency: the
+    torso pitches and the hips heave, as in a dolphin kick. ``scuba`` False leaves out
+    the tank (a freediver). ``back`` is the world direction the diver's back faces,
+    kept perpendicular to the heading (None: toward the surface, the swimmer's usual
+    trim); set it for divers moving vertically, e.g. ``(1, 0, 0)`` for a profile view
+    from a camera looking along +Z.
     """
 
     id: int
@@ -46,6 +61,12 @@ class DiverSpec:
     breath_s: float = 4.0
     meander: float = 0.12
     facing: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    fin_length: float = 1.0
+    fin_width: float = 1.0
+    monofin: bool = False
+    undulation: float = 0.0
+    scuba: bool = True
+    back: Optional[tuple[float, float, float]] = None
 
 
 @dataclass(frozen=True)
@@ -56,6 +77,12 @@ class WaterSpec:
     looking horizontally; ``floor_depth`` None means open water with no visible bottom.
     ``noise`` is the sensor noise sigma in grey levels, ``blur`` the optical blur sigma
     in pixels, ``jpeg_quality`` the lossy round trip applied to every frame (None: off).
+
+    ``kind`` "pool" draws lane markers and tiles, "ocean" sand and rock, "reef" a
+    high-contrast coral texture (per pixel, hill-shaded). ``sun`` (0..2) adds the bright
+    glow of the surface around the zenith seen when looking up; ``object_light`` scales
+    the light that reaches divers, fish and objects (below 1 with a bright ``sun``:
+    backlit, dark silhouettes against the water).
     """
 
     kind: str = "pool"
@@ -81,6 +108,8 @@ class WaterSpec:
     blur: float = 0.7
     vignette: float = 0.25
     jpeg_quality: Optional[int] = 72
+    sun: float = 0.0
+    object_light: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -92,6 +121,14 @@ class CameraPath:
     sinusoids between 0.3 and 3 Hz (rad / m); ``bob_*`` a periodic pitch oscillation
     like a legged robot's gait. ``follow`` turns the camera toward that diver id with
     ``follow_gain`` (0..1) and a ``follow_lag`` in seconds, like an imperfect follower.
+
+    ``path`` (t, x, y, z) waypoints, when given, replace ``start``'s position and
+    ``velocity`` (a camera carried after a diver). ``follow_pitch_gain`` (0..1) also
+    tilts the camera toward the followed diver (same lag); ``follow_lead`` (m) aims at a
+    point that far ahead of the diver's hips along its heading (an operator framing the
+    head and torso). ``tremor`` holds (amplitude rad, Hz) sinusoids added to both yaw
+    and pitch after the follow, so it survives it (a hand-held camera's wobble, a
+    thruster's shake: 0.0066 rad is 4 px at 768 px wide); their phases come from the seed.
     """
 
     start: CameraPose = CameraPose()
@@ -108,6 +145,10 @@ class CameraPath:
     follow: Optional[int] = None
     follow_gain: float = 0.0
     follow_lag: float = 1.0
+    path: Optional[Waypoints] = None
+    follow_pitch_gain: float = 0.0
+    follow_lead: float = 0.0
+    tremor: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -158,7 +199,9 @@ class Kelp:
 class FishSchool:
     """A school of small silvery fish following ``path``; tails beat at ``tail_hz``.
 
-    Small fish beat their tails at several Hz, which a 10 fps camera aliases.
+    Small fish beat their tails at several Hz, which a 10 fps camera aliases. ``mill``
+    (rad/s) turns the school about a vertical axis through its centre, every fish
+    swimming along the circle (a milling school); 0 keeps the shape fixed.
     """
 
     path: Waypoints
@@ -167,6 +210,7 @@ class FishSchool:
     length: float = 0.2
     tail_hz: tuple[float, float] = (4.0, 7.0)
     colour: BGR = (0.70, 0.72, 0.68)
+    mill: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -180,7 +224,33 @@ class BubbleStream:
     radius: tuple[float, float] = (0.004, 0.012)
 
 
-SceneObject = Union[BoxObject, HullShadow, Kelp, FishSchool, BubbleStream]
+@dataclass(frozen=True)
+class Dolphin:
+    """A dolphin swimming along ``path``: a long grey body whose rear half and flukes
+    beat up and down at ``tail_hz`` (a travelling wave, amplitude growing to the tail)."""
+
+    path: Waypoints
+    length: float = 2.3
+    tail_hz: float = 1.8
+    tail_amp: float = 0.09
+    colour: BGR = (0.46, 0.44, 0.40)
+
+
+@dataclass(frozen=True)
+class DiveLine:
+    """A vertical rope from ``top`` to ``bottom`` depth (m) at (``x``, ``z``), swaying
+    slowly in the current, as used by freedivers."""
+
+    x: float
+    z: float
+    top: float = 0.3
+    bottom: float = 40.0
+    radius: float = 0.006
+    colour: BGR = (0.85, 0.86, 0.82)
+    sway: float = 0.06
+
+
+SceneObject = Union[BoxObject, HullShadow, Kelp, FishSchool, BubbleStream, Dolphin, DiveLine]
 
 
 @dataclass(frozen=True)
@@ -260,6 +330,63 @@ MURKY = WaterSpec(
     blur=1.2,
     vignette=0.4,
     jpeg_quality=62,
+)
+
+REEF = WaterSpec(
+    kind="reef",
+    beta=(0.10, 0.08, 0.30),
+    veil=(0.56, 0.46, 0.20),
+    veil_gradient=0.7,
+    light=1.55,
+    floor_depth=9.0,
+    caustics=0.2,
+    god_rays=0.2,
+    light_var=0.08,
+    particles=300,
+    particle_colour=(0.85, 0.92, 0.90),
+    current=(0.05, 0.01, 0.02),
+    noise=2.5,
+    blur=0.9,
+    vignette=0.3,
+    jpeg_quality=68,
+)
+
+BLUE = WaterSpec(
+    kind="ocean",
+    beta=(0.07, 0.06, 0.26),
+    veil=(0.66, 0.46, 0.13),
+    veil_gradient=0.6,
+    light=1.6,
+    floor_depth=None,
+    god_rays=0.45,
+    light_var=0.06,
+    particles=350,
+    particle_colour=(0.85, 0.92, 0.90),
+    current=(0.02, 0.01, 0.01),
+    noise=2.5,
+    blur=0.8,
+    vignette=0.35,
+    jpeg_quality=68,
+)
+
+BACKLIT = WaterSpec(
+    kind="ocean",
+    beta=(0.07, 0.06, 0.20),
+    veil=(0.50, 0.46, 0.16),
+    veil_gradient=0.9,
+    light=1.6,
+    floor_depth=None,
+    god_rays=0.5,
+    light_var=0.06,
+    particles=200,
+    particle_colour=(0.85, 0.95, 0.95),
+    current=(0.03, 0.01, 0.0),
+    noise=3.0,
+    blur=0.9,
+    vignette=0.4,
+    jpeg_quality=68,
+    sun=0.5,
+    object_light=0.2,
 )
 
 _YELLOW = (0.08, 0.80, 0.98)
@@ -464,7 +591,211 @@ def _scenes() -> dict[str, SceneSpec]:
         "Hz alias at 10 fps into the 1-2 Hz band; bubbles wobble; haze, particles, light.",
         tags=("negative",),
     )
+    s.update(_world_scenes(s))
     return s
+
+
+_PALE = (0.74, 0.76, 0.74)
+_ROCK = (0.05, 0.05, 0.06)
+
+
+def _freediver(did: int, path: Waypoints, kick_hz: float, **kw) -> DiverSpec:
+    """A freediver: no tank, no bubbles, a slim dark suit, long bifins, seen in profile."""
+    base = dict(suit=(0.08, 0.09, 0.10), bcd=(0.08, 0.09, 0.10), fins=_PALE, scuba=False,
+                bubbles=False, fin_length=2.1, fin_width=1.1, meander=0.05, back=(-1.0, 0.0, 0.0))
+    base.update(kw)
+    return DiverSpec(did, path, kick_hz=kick_hz, **base)
+
+
+def _world_scenes(s: dict[str, SceneSpec]) -> dict[str, SceneSpec]:
+    """The scenes that bring in what filmed dive clips show (all generated)."""
+    w: dict[str, SceneSpec] = {}
+    w["reef_close_follow"] = SceneSpec(
+        name="reef_close_follow",
+        description="Reef (GENERATED): a scuba diver 1.5-2.5 m from a hand-held camera that "
+        "follows it with lag and wobble; fills 40-80 % of the width, cut by the edges; "
+        "slow 0.4 Hz kick; camera bob at 1.3 Hz.",
+        water=REEF,
+        camera=CameraPath(
+            start=CameraPose(0.0, 6.4, 0.0, yaw=0.0, pitch=0.35),
+            path=((0.0, -2.5, 6.6, 0.8), (6.0, -1.3, 6.4, 1.5), (11.0, -0.1, 6.8, 1.2),
+                  (16.0, 0.9, 6.4, 1.8), (20.0, 1.9, 6.6, 1.4)),
+            shake=0.03,
+            shake_pos=0.05,
+            bob_amp=0.006,
+            bob_hz=1.3,
+            tremor=((0.03, 0.35), (0.02, 0.6), (0.003, 1.9)),
+            follow=1,
+            follow_gain=0.8,
+            follow_lag=0.7,
+            follow_pitch_gain=0.7,
+            follow_lead=0.6,
+        ),
+        divers=(
+            DiverSpec(
+                1,
+                ((0.0, -2.0, 7.4, 3.0), (5.0, -0.9, 7.0, 3.9), (10.0, 0.2, 7.7, 3.2),
+                 (15.0, 1.2, 7.1, 4.1), (20.0, 2.4, 7.5, 3.4)),
+                kick_hz=0.4,
+                kick_amp=1.3,
+                fins=_BLACK,
+                suit=(0.10, 0.12, 0.12),
+                bcd=(0.12, 0.12, 0.14),
+                meander=0.08,
+            ),
+        ),
+        objects=(
+            FishSchool(((0.0, 1.5, 8.0, 6.5), (20.0, 3.0, 7.8, 7.5)), count=60, length=0.12,
+                       spread=(1.5, 0.4, 1.0), tail_hz=(3.0, 6.0), colour=(0.72, 0.70, 0.62),
+                       mill=0.3),
+        ),
+        hard="the diver is larger than the frame's detail scale and cut by its edges; the "
+        "kick (0.4 Hz) is below the paper's band; the camera follows with lag, hand-held "
+        "wobble and a 1.3 Hz bob inside the kick band; a textured reef and a fish school "
+        "move behind the diver; exhaled bubbles; caustics.",
+    )
+    w["freedive_line_bifins"] = SceneSpec(
+        name="freedive_line_bifins",
+        description="Blue water (GENERATED): a freediver ascends a vertical line with long "
+        "bifins at 1.0 Hz while a second descends beside it at 0.8 Hz; the camera tilts "
+        "to follow.",
+        water=BLUE,
+        camera=CameraPath(
+            start=CameraPose(0.0, 12.0, 0.0, yaw=0.0, pitch=0.0),
+            path=((0.0, 0.3, 12.5, 0.0), (20.0, 0.3, 9.5, 0.3)),
+            shake=0.014,
+            shake_pos=0.04,
+            follow=1,
+            follow_gain=0.5,
+            follow_lag=0.8,
+            follow_pitch_gain=0.85,
+        ),
+        divers=(
+            _freediver(1, ((0.0, 0.45, 18.5, 4.0), (20.0, 0.4, 6.5, 4.0)), 1.0),
+            _freediver(2, ((0.0, -0.7, 4.0, 4.3), (20.0, -0.75, 12.0, 4.4)), 0.8,
+                       fins=_BLACK, suit=(0.16, 0.20, 0.14), bcd=(0.16, 0.20, 0.14),
+                       back=(1.0, 0.0, 0.0)),
+        ),
+        objects=(DiveLine(0.0, 4.15),),
+        hard="vertical swimmers (the kick sweeps sideways across a vertical body); long "
+        "fins; a featureless blue background with a thin bright line; the camera tilts "
+        "through 100 degrees; two kick frequencies.",
+    )
+    w["freedive_monofin"] = SceneSpec(
+        name="freedive_monofin",
+        description="Blue water (GENERATED): a freediver with a monofin comes up a line "
+        "from 26 m, dolphin-kicking at 0.4 Hz with the whole body, and passes about 2 m from "
+        "the camera.",
+        water=BLUE,
+        camera=CameraPath(
+            start=CameraPose(0.0, 12.0, 0.0, yaw=0.0, pitch=0.0),
+            path=((0.0, 0.4, 15.0, 1.3), (20.0, 0.4, 10.0, 1.5)),
+            shake=0.016,
+            shake_pos=0.04,
+            follow=1,
+            follow_gain=0.6,
+            follow_lag=0.9,
+            follow_pitch_gain=0.85,
+        ),
+        divers=(
+            _freediver(1, ((0.0, 0.5, 26.0, 3.4), (20.0, 0.45, 6.0, 3.3)), 0.4,
+                       monofin=True, undulation=1.0, kick_amp=1.1, fin_length=2.4,
+                       fin_width=1.3, fins=(0.35, 0.15, 0.05)),
+        ),
+        objects=(DiveLine(0.0, 3.6),),
+        hard="a slow (0.4 Hz) in-phase dolphin kick: one long blade, the whole body "
+        "undulating; the diver grows from ~40 px to most of the frame height; vertical "
+        "motion; the camera tilts to follow; featureless blue.",
+    )
+    w["backlit_finned"] = SceneSpec(
+        name="backlit_finned",
+        description="Under a rock overhang (GENERATED): two finned swimmers pass overhead "
+        "against the bright surface, dark silhouettes, kicking at 1.5 and 1.6 Hz.",
+        water=BACKLIT,
+        camera=CameraPath(
+            start=CameraPose(0.0, 6.0, 0.0, yaw=0.05, pitch=-0.6),
+            sway_amp=0.15,
+            sway_hz=0.06,
+            shake=0.014,
+            shake_pos=0.03,
+        ),
+        divers=(
+            _freediver(1, ((0.0, -4.5, 2.1, 5.5), (20.0, 5.5, 2.5, 6.2)), 1.5,
+                       fin_length=1.5, fins=_BLACK, back=None, meander=0.1),
+            _freediver(2, ((0.0, 6.0, 3.0, 8.5), (20.0, -5.0, 2.7, 7.8)), 1.6,
+                       fin_length=1.5, fins=_BLACK, back=None, meander=0.1),
+        ),
+        objects=(
+            BoxObject(((0.0, -2.4, 5.0, 2.6),), size=(2.0, 1.2, 6.0), colour=_ROCK,
+                      top_colour=_ROCK, rock_amp=0.0),
+            BoxObject(((0.0, 0.0, 2.9, 1.3),), size=(1.2, 8.0, 0.8), colour=_ROCK,
+                      top_colour=_ROCK, rock_amp=0.0, yaw=0.12),
+        ),
+        hard="the swimmers are dark outlines with no surface detail against bright, "
+        "flickering water (god rays, the surface glow); dark rock edges frame the view "
+        "and shake with the camera.",
+    )
+    w["reef_fish_negative"] = SceneSpec(
+        name="reef_fish_negative",
+        description="Reef, no diver (GENERATED): a school of 140 small fish mills and "
+        "drifts over the coral with tails at 3-6 Hz; a few larger fish beat at 1.2-2 Hz.",
+        water=REEF,
+        camera=CameraPath(
+            start=CameraPose(0.0, 7.0, 0.0, yaw=0.0, pitch=0.42),
+            velocity=(0.06, 0.0, 0.03),
+            sway_amp=0.2,
+            sway_hz=0.07,
+            shake=0.02,
+            shake_pos=0.04,
+        ),
+        objects=(
+            FishSchool(((0.0, -0.8, 7.9, 3.6), (10.0, 0.6, 7.6, 4.0), (20.0, 1.6, 7.8, 3.8)),
+                       count=140, length=0.11, spread=(1.3, 0.45, 0.9), tail_hz=(3.0, 6.0),
+                       colour=(0.76, 0.72, 0.62), mill=0.35),
+            FishSchool(((0.0, 1.8, 8.3, 4.6), (20.0, -0.5, 8.2, 4.2)), count=14,
+                       length=0.32, spread=(0.9, 0.3, 0.7), tail_hz=(1.2, 2.0),
+                       colour=(0.20, 0.62, 0.80), mill=-0.2),
+        ),
+        hard="hundreds of small periodic movers over a high-contrast textured bottom; "
+        "aliased tails land in the kick band at 10 fps and the larger fish beat inside it; "
+        "the school moves as one body; caustics.",
+        tags=("negative",),
+    )
+    w["dolphins_negative"] = SceneSpec(
+        name="dolphins_negative",
+        description="Blue water, no diver (GENERATED): three dolphins cruise past with "
+        "tail beats at 1.3, 1.9 and 2.6 Hz.",
+        water=BLUE,
+        camera=CameraPath(
+            start=CameraPose(0.0, 5.0, 0.0, yaw=0.0, pitch=0.0),
+            pan_amp=0.12,
+            pan_hz=0.04,
+            shake=0.016,
+            shake_pos=0.04,
+        ),
+        objects=(
+            Dolphin(((0.0, -6.0, 5.5, 9.0), (8.0, 3.0, 4.8, 7.5), (14.0, 4.5, 5.5, 12.0),
+                     (20.0, -5.0, 6.0, 10.0)), tail_hz=1.3),
+            Dolphin(((0.0, 5.0, 6.5, 12.0), (10.0, -4.0, 6.0, 10.0), (20.0, 2.0, 5.0, 6.0)),
+                    length=2.1, tail_hz=1.9),
+            Dolphin(((0.0, -2.0, 3.5, 15.0), (20.0, 3.0, 4.5, 7.0)), length=1.9,
+                    tail_hz=2.6, tail_amp=0.08, colour=(0.42, 0.40, 0.37)),
+        ),
+        hard="large bodies with a periodic tail beat inside and above the kick band, "
+        "swimming like a diver; featureless blue; god rays; a slow pan.",
+        tags=("negative",),
+    )
+    pan = s["pool_pan_negative"]
+    w["pool_pan_shake_negative"] = dc_replace(
+        pan,
+        name="pool_pan_shake_negative",
+        description="Pool, no diver (GENERATED): the pan and sway of pool_pan_negative plus "
+        "a 4 px camera shake at 1.3 and 2.1 Hz, inside the kick band.",
+        camera=dc_replace(pan.camera, tremor=((0.0066, 1.3), (0.0066, 2.1))),
+        hard="lane markers and grout jitter by 4 px at two frequencies inside the kick "
+        "band on top of the pan, sway and gait bob: the whole frame moves like a kick.",
+    )
+    return w
 
 
 SCENES: dict[str, SceneSpec] = _scenes()
