@@ -17,6 +17,8 @@ from diver_follow.footage import (
     CameraPath,
     CameraPose,
     DiverSpec,
+    Dolphin,
+    FishSchool,
     SceneSpec,
     World,
     contact_sheet,
@@ -24,6 +26,7 @@ from diver_follow.footage import (
     render_scene,
     write_truth_csv,
 )
+from diver_follow.footage.objects import DolphinModel, FishModel, body_axes
 
 ROOT = Path(__file__).resolve().parents[1]
 REQUIRED = (
@@ -36,6 +39,16 @@ REQUIRED = (
     "rigid_object_negative",
     "vegetation_fish_negative",
 )
+#: the scenes that bring in what filmed clips show: name -> kick Hz of each diver by id
+WORLD = {
+    "reef_close_follow": {1: 0.4},
+    "freedive_line_bifins": {1: 1.0, 2: 0.8},
+    "freedive_monofin": {1: 0.4},
+    "backlit_finned": {1: 1.5, 2: 1.6},
+    "reef_fish_negative": {},
+    "dolphins_negative": {},
+    "pool_pan_shake_negative": {},
+}
 
 
 def _clean(spec: SceneSpec) -> SceneSpec:
@@ -304,8 +317,242 @@ def test_contact_sheet_is_small(tmp_path):
 
 
 def test_committed_contact_sheets():
-    for name in REQUIRED:
+    for name in REQUIRED + tuple(WORLD):
         p = ROOT / "docs" / "scenes" / f"{name}.png"
         assert p.exists(), f"missing {p}"
         assert p.stat().st_size < 60_000
         assert cv2.imread(str(p)) is not None
+
+
+# ----------------------------------------------------------------- scenes from the world
+
+
+def test_world_scenes_are_registered_and_say_they_are_generated():
+    for name, kicks in WORLD.items():
+        spec = SCENES[name]
+        assert spec.name == name and spec.hard
+        assert "GENERATED" in spec.description
+        assert spec.negative == name.endswith("_negative") == (not kicks)
+        assert {d.id: d.kick_hz for d in spec.divers} == kicks
+
+
+@pytest.mark.parametrize("name", list(WORLD))
+def test_world_scenes_are_deterministic_from_the_seed(name):
+    kw = dict(fps=10.0, duration=0.3, size=(384, 288))
+    a = [dc.replace(f) for f in render_scene(name, seed=5, **kw)]
+    b = list(render_scene(name, seed=5, **kw))
+    c = list(render_scene(name, seed=6, **kw))
+    for fa, fb, fc in zip(a, b, c):
+        assert np.array_equal(fa.image, fb.image) and fa.truth == fb.truth
+        assert not np.array_equal(fa.image, fc.image)
+        assert 8.0 < float(fa.image.std()) and 20 < float(fa.image.mean()) < 235
+
+
+def _world_frames(name, fps=2.0, seed=0):
+    return list(render_scene(name, seed=seed, fps=fps))
+
+
+@pytest.mark.parametrize("name", [n for n, k in WORLD.items() if k])
+def test_world_scene_truth_boxes_lie_in_the_image(name):
+    frames = _world_frames(name)
+    kicks = WORLD[name]
+    seen = set()
+    for f in frames:
+        for d in f.truth.divers:
+            x, y, w, h = d.box
+            assert 0 <= x and 0 <= y and x + w <= 768 and y + h <= 576 and w > 0 and h > 0
+            assert d.centre == pytest.approx((x + w / 2, y + h / 2))
+            assert d.direction in DIRECTIONS
+            assert d.kick_hz == pytest.approx(kicks[d.id], rel=0.035)
+            seen.add(d.id)
+    assert seen == set(kicks)
+
+
+def _cut(box, W=768, H=576):
+    x, y, w, h = box
+    return x == 0 or y == 0 or x + w == W or y + h == H
+
+
+def test_close_follow_diver_fills_the_frame_and_is_cut_by_its_edges():
+    frames = [f for f in _world_frames("reef_close_follow", fps=4.0) if f.truth.divers]
+    assert len(frames) == 80  # the camera keeps the diver in view throughout
+    d = [f.truth.divers[0] for f in frames]
+    width = np.array([x.box[2] / 768 for x in d])
+    assert np.mean((width >= 0.4) & (width <= 0.8)) >= 0.8, np.round(width, 2)
+    cut = np.array([_cut(x.box) for x in d])
+    assert cut.mean() >= 0.6
+    # a box on the border is the clipped part of a diver that reaches beyond it
+    vis = np.array([x.visible for x in d])
+    assert np.all(vis[cut] < 1.0) and np.all(vis[~cut] > 0.999)
+    # the truth box is the visible part: the same diver with a wider lens is larger
+    w = World("reef_close_follow", seed=0)
+    w.t = frames[0].stamp
+    wide = dc.replace(w.scripted_camera(), zoom=0.5)
+    _, tw = w.render(wide)
+    assert not _cut(tw.divers[0].box)
+    assert tw.divers[0].box[2] * 2 > d[0].box[2] + 20
+
+
+def _fin_wave(spec, seed=1, fps=10.0):
+    """Per diver id: the left fin tip's height above the hips along the body's own
+    up axis (m), sampled at ``fps`` over the scene."""
+    w = World(spec, seed=seed)
+    n = int(round(spec.duration * fps))
+    out = {}
+    for dm in w.divers:
+        sig = []
+        for i in range(n):
+            t = i / fps
+            dr = dm.drawable(t)
+            _f, u, _s = body_axes(dm.heading(t)[0], dm.spec.back)
+            sig.append(float((dr.points[dr.keys["fin_l"]] - dr.points[dr.keys["hips"]]) @ u))
+        out[dm.spec.id] = np.asarray(sig)
+    return out, np.fft.rfftfreq(n, 1.0 / fps)
+
+
+@pytest.mark.parametrize("name", [n for n, k in WORLD.items() if k])
+def test_world_scene_fins_kick_at_the_spec_frequency(name):
+    spec = SCENES[name]
+    waves, freqs = _fin_wave(spec)
+    for did, hz in WORLD[name].items():
+        sig = waves[did] - waves[did].mean()
+        amp = np.abs(np.fft.rfft(sig * np.hanning(len(sig))))
+        assert abs(freqs[amp[1:].argmax() + 1] - hz) <= freqs[1], (did, hz)
+        assert np.ptp(sig) > 0.3  # a sweep of tens of cm
+
+
+def test_monofin_kicks_both_legs_in_phase_and_bifins_in_antiphase():
+    def corr(spec):
+        w = World(spec, seed=0)
+        dm = w.divers[0]
+        tips = []
+        for i in range(100):
+            dr = dm.drawable(i / 10.0)
+            tips.append(dr.points[dr.keys["fin_l"]] - dr.points[dr.keys["fin_r"]])
+        tips = np.asarray(tips)
+        return float(np.linalg.norm(tips, axis=1).max()), dm
+    mono, _ = corr(SCENES["freedive_monofin"])
+    bi, _ = corr(SCENES["freedive_line_bifins"])
+    assert mono < 0.5 < bi  # one blade: the two tips stay together
+
+
+def test_long_fins_and_undulation_change_the_diver():
+    base = DiverSpec(1, ((0.0, 0.0, 5.0, 5.0),), meander=0.0, bubbles=False)
+    hip = lambda dr: dr.points[dr.keys["hips"]]  # noqa: E731
+    tip = lambda dr: dr.points[dr.keys["fin_l"]]  # noqa: E731
+    rng = lambda: np.random.default_rng(0)  # noqa: E731
+    from diver_follow.footage.objects import DiverModel
+    short = DiverModel(base, rng()).drawable(1.0)
+    long_ = DiverModel(dc.replace(base, fin_length=2.2), rng()).drawable(1.0)
+    assert np.linalg.norm(tip(long_) - hip(short)) > np.linalg.norm(tip(short) - hip(short)) + 0.25
+    still = [hip(DiverModel(base, rng()).drawable(t))[1] for t in np.arange(0, 2.5, 0.1)]
+    wavy = [hip(DiverModel(dc.replace(base, undulation=1.0), rng()).drawable(t))[1]
+            for t in np.arange(0, 2.5, 0.1)]
+    assert np.ptp(wavy) > 5 * np.ptp(still)
+    tank = DiverModel(base, rng()).drawable(1.0)
+    free = DiverModel(dc.replace(base, scuba=False), rng()).drawable(1.0)
+    assert len(free.prims) == len(tank.prims) - 2
+
+
+def test_close_follow_camera_bobs_inside_the_kick_band():
+    spec = SCENES["reef_close_follow"]
+    w = World(spec, seed=0)
+    t = np.arange(200) / 10.0
+    pitch = np.array([w.scripted_camera(x).pitch for x in t])
+    pitch -= np.convolve(pitch, np.ones(9) / 9, mode="same")  # take out the slow follow
+    freqs = np.fft.rfftfreq(len(t), 0.1)
+    amp = 2 * np.abs(np.fft.rfft(pitch * np.hanning(len(t)))) / np.hanning(len(t)).sum()
+    k = int(np.argmin(np.abs(freqs - spec.camera.bob_hz)))
+    assert 1.0 <= spec.camera.bob_hz <= 2.0
+    assert amp[k] > 0.6 * spec.camera.bob_amp  # ~3.6 px of bob at 768 px
+    # and the camera follows the diver: it stays in view although it swims 4.4 m
+    p0, p1 = w.diver_position(1, 0.0), w.diver_position(1, 20.0)
+    assert abs(p1[0] - p0[0]) > 4.0
+
+
+def test_pool_shake_negative_adds_a_4px_shake_at_1_3_and_2_1_hz():
+    base, shaken = SCENES["pool_pan_negative"], SCENES["pool_pan_shake_negative"]
+    assert dc.replace(shaken.camera, tremor=()) == base.camera
+    assert shaken.water == base.water and shaken.objects == base.objects
+    wa, wb = World(base, seed=3), World(shaken, seed=3)
+    t = np.arange(400) / 20.0
+    dyaw = np.array([wb.scripted_camera(x).yaw - wa.scripted_camera(x).yaw for x in t])
+    freqs = np.fft.rfftfreq(len(t), 1 / 20.0)
+    amp = 2 * np.abs(np.fft.rfft(dyaw)) / len(t)
+    f0 = wa.camera_model.f0
+    for hz in (1.3, 2.1):
+        k = int(np.argmin(np.abs(freqs - hz)))
+        assert f0 * amp[k] == pytest.approx(4.0, abs=0.3)
+    assert f0 * np.delete(amp, [int(np.argmin(np.abs(freqs - h))) for h in (1.3, 2.1)]).max() < 0.3
+    # in the pictures: the shaken frame is the plain one moved by that yaw
+    i = int(np.argmax(np.abs(dyaw)))
+    wa.t = wb.t = float(t[i])
+    a, _ = wa.render()
+    b, _ = wb.render()
+    ga = cv2.cvtColor(a, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    gb = cv2.cvtColor(b, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    (dx, _dy), _ = cv2.phaseCorrelate(ga, gb)
+    assert abs(dx) > 4.0
+    assert dx == pytest.approx(-f0 * math.tan(dyaw[i]), abs=1.0)
+
+
+@pytest.mark.parametrize("name", [n for n, k in WORLD.items() if not k])
+def test_world_negatives_have_no_diver_in_the_truth(name):
+    for f in render_scene(name, seed=0, duration=20.0, fps=1.0, size=(384, 288)):
+        assert f.truth.divers == []
+
+
+def test_fish_school_mills_and_drifts_together():
+    path = ((0.0, 0.0, 5.0, 5.0), (20.0, 2.0, 5.0, 5.0))
+    spec = FishSchool(path, count=80, mill=0.4)
+    fm = FishModel(spec, np.random.default_rng(0))
+    still = FishModel(dc.replace(spec, mill=0.0), np.random.default_rng(0))
+
+    def centres(model, t):
+        dr = model.drawable(t)
+        return np.array([dr.points[p.idx[0]] for p in dr.prims if p.kind == "cap"])
+
+    a, b = centres(fm, 0.0), centres(fm, 5.0)
+    # together: the school's centre drifts with the path (0.5 m in 5 s)
+    assert b.mean(axis=0)[0] - a.mean(axis=0)[0] == pytest.approx(0.5, abs=0.15)
+    # milling: about the vertical axis the fish turn by mill * t = 2 rad
+    ra, rb = a - a.mean(axis=0), b - b.mean(axis=0)
+    turn = np.angle(np.sum((rb[:, 0] + 1j * rb[:, 2]) * np.conj(ra[:, 0] + 1j * ra[:, 2])))
+    assert abs(turn) == pytest.approx(2.0, abs=0.3)
+    sa, sb = centres(still, 0.0), centres(still, 5.0)
+    ra, rb = sa - sa.mean(axis=0), sb - sb.mean(axis=0)
+    still_turn = np.angle(np.sum((rb[:, 0] + 1j * rb[:, 2]) * np.conj(ra[:, 0] + 1j * ra[:, 2])))
+    assert abs(still_turn) < 0.3
+    assert len(centres(fm, 0.0)) == 80
+
+
+@pytest.mark.parametrize("hz", [1.3, 2.6])
+def test_dolphin_flukes_beat_at_the_tail_frequency(hz):
+    dm = DolphinModel(Dolphin(((0.0, 0.0, 5.0, 8.0), (20.0, 10.0, 5.0, 8.0)), tail_hz=hz),
+                      np.random.default_rng(0))
+    fps = 10.0
+    n = 200
+    sig = []
+    for i in range(n):
+        dr = dm.drawable(i / fps)
+        fluke = dr.points[[k for p in dr.prims if p.kind == "poly" for k in p.idx][:5]]
+        sig.append(float(fluke.mean(axis=0)[1]))  # depth of the flukes
+    sig = np.asarray(sig) - np.mean(sig)
+    freqs = np.fft.rfftfreq(n, 1 / fps)
+    amp = np.abs(np.fft.rfft(sig * np.hanning(n)))
+    assert abs(freqs[amp[1:].argmax() + 1] - hz) <= freqs[1]
+    assert np.ptp(sig) > 0.2  # a large body: the flukes sweep tens of cm
+
+
+@pytest.mark.parametrize("name", ["pool", "negative"])
+def test_committed_bags_regenerate_byte_identically(name, tmp_path):
+    """The scenes behind the committed bags render the same bytes as when the bags were
+    made (their camera follows a diver, or pans, sways, shakes and bobs)."""
+    from diver_follow.footage import make_default_bags
+
+    make_default_bags(tmp_path, names=[name])
+    committed = {p.name: p.read_bytes() for p in (ROOT / "bags" / name).iterdir()}
+    fresh = {p.name: p.read_bytes() for p in (tmp_path / name).iterdir()}
+    assert fresh.keys() == committed.keys()
+    for k in committed:
+        assert fresh[k] == committed[k], k
