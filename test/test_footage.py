@@ -463,7 +463,7 @@ def test_close_follow_camera_bobs_inside_the_kick_band():
     freqs = np.fft.rfftfreq(len(t), 0.1)
     amp = 2 * np.abs(np.fft.rfft(pitch * np.hanning(len(t)))) / np.hanning(len(t)).sum()
     k = int(np.argmin(np.abs(freqs - spec.camera.bob_hz)))
-    assert 1.0 <= spec.camera.bob_hz <= 2.0
+    assert 1.0 <= spec.camera.bob_hz <= 2.0 and spec.camera.bob_amp * w.camera_model.f0 > 3.0
     assert amp[k] > 0.6 * spec.camera.bob_amp  # ~3.6 px of bob at 768 px
     # and the camera follows the diver: it stays in view although it swims 4.4 m
     p0, p1 = w.diver_position(1, 0.0), w.diver_position(1, 20.0)
