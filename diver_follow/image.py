@@ -38,6 +38,7 @@ _ENCODINGS = {
         Encoding("mono16", np.dtype(np.uint16), 1, 2),
         Encoding("16UC1", np.dtype(np.uint16), 1, 2),
         Encoding("32FC1", np.dtype(np.float32), 1, 4),
+        Encoding("64FC1", np.dtype(np.float64), 1, 8),
         Encoding("rgb8", np.dtype(np.uint8), 3, 3),
         Encoding("bgr8", np.dtype(np.uint8), 3, 3),
         Encoding("8UC3", np.dtype(np.uint8), 3, 3),
@@ -52,6 +53,9 @@ _ENCODINGS = {
 SUPPORTED_ENCODINGS = tuple(_ENCODINGS)
 MAX_SIDE = 16384          # larger images are rejected as absurd
 MAX_BYTES = 512 * 2**20   # 512 MiB per frame
+# The luminance of a float image (32FC1, 64FC1) is its value clipped to [0, FLOAT_MAX];
+# NaN and -inf become 0, +inf becomes FLOAT_MAX. 16-bit images map 0-65535 to 0-255.
+FLOAT_MAX = 65535.0
 _SYS_BIG = sys.byteorder == "big"
 
 
@@ -185,20 +189,29 @@ def _gray8(arr: np.ndarray, encoding: str) -> np.ndarray:
         return arr
     if arr.dtype == np.uint16:
         return (arr >> 8).astype(np.uint8)
-    # 32FC1: values in [0, 1] are intensities; anything else is scaled by its own range
-    f = np.nan_to_num(arr.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    # float: values in [0, 1] are intensities; anything else is scaled by its own range
+    f = _bounded_float(arr)
     hi = float(f.max()) if f.size else 1.0
     scale = 255.0 if hi <= 1.0 else 255.0 / max(hi, 1e-12)
     return np.clip(f * scale, 0, 255).astype(np.uint8)
 
 
+def _bounded_float(arr: np.ndarray) -> np.ndarray:
+    """A float image as float32 in [0, FLOAT_MAX]: NaN and -inf -> 0, +inf -> FLOAT_MAX."""
+    f = np.clip(arr, 0.0, FLOAT_MAX).astype(np.float32)   # NaN stays NaN through clip
+    np.nan_to_num(f, copy=False, nan=0.0)
+    return f
+
+
 def to_luminance(msg) -> np.ndarray:
     """The frame's luminance as a 2-D array: uint8 for 8-bit encodings, else float32.
 
+    Every value is finite and bounded: uint8 in 0-255; 16-bit images as float32 in 0-255
+    (the full 16-bit range kept as fractions); float images (32FC1, 64FC1) as float32
+    clipped to [0, FLOAT_MAX] with NaN and -inf set to 0 and +inf to FLOAT_MAX.
+
     This is the detector's hot path: mono8 is a view of the buffer, colour goes through
     one ``cv2.cvtColor``, and packed YUV takes its Y bytes without any conversion.
-    16-bit images return float32 in 0-255 (full 16-bit range kept as fractions), 32FC1
-    returns float32 with non-finite values set to 0.
     """
     arr = image_to_numpy(msg)
     e = msg.encoding
@@ -218,8 +231,7 @@ def to_luminance(msg) -> np.ndarray:
         return arr[:, :, 0]
     if e in ("mono16", "16UC1"):
         return arr.astype(np.float32) * np.float32(255.0 / 65535.0)
-    f = arr.astype(np.float32)
-    return np.nan_to_num(f, nan=0.0, posinf=0.0, neginf=0.0)
+    return _bounded_float(arr)
 
 
 _COMPRESSED_OK = ("jpeg", "jpg", "png")

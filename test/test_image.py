@@ -17,8 +17,8 @@ H, W = 6, 10
 def sample(encoding):
     e = im.encoding_info(encoding)
     shape = (H, W) if e.channels == 1 else (H, W, e.channels)
-    if e.dtype == np.float32:
-        return RNG.random(shape, dtype=np.float32)
+    if e.dtype.kind == "f":
+        return RNG.random(shape).astype(e.dtype)
     info = np.iinfo(e.dtype)
     return RNG.integers(0, info.max, size=shape, dtype=e.dtype)
 
@@ -98,6 +98,25 @@ def test_sixteen_bit_and_float_luminance():
     f = np.array([[np.nan, 0.5]], np.float32)
     out = im.to_luminance(im.numpy_to_image(f, "32FC1", msg=blank()))
     assert np.all(np.isfinite(out)) and out[0, 1] == 0.5
+
+
+@pytest.mark.parametrize("encoding", ["32FC1", "64FC1"])
+def test_float_luminance_is_clipped_and_non_finite_replaced(encoding):
+    dt = im.encoding_info(encoding).dtype
+    big = float(np.finfo(dt).max)
+    f = np.array([[np.nan, np.inf, -np.inf, big, -big, 0.5, 1e6, -3.0]], dt)
+    out = im.to_luminance(im.numpy_to_image(f, encoding, msg=blank()))
+    assert out.dtype == np.float32
+    np.testing.assert_array_equal(out, [[0.0, im.FLOAT_MAX, 0.0, im.FLOAT_MAX, 0.0, 0.5,
+                                         im.FLOAT_MAX, 0.0]])
+    assert np.isfinite(im.to_bgr(im.numpy_to_image(f, encoding, msg=blank()))).all()
+
+
+@pytest.mark.parametrize("encoding", ["mono16", "16UC1"])
+def test_sixteen_bit_luminance_stays_in_0_255(encoding):
+    m16 = np.array([[0, 1, 32768, 65535]], np.uint16)
+    out = im.to_luminance(im.numpy_to_image(m16, encoding, msg=blank()))
+    assert out.dtype == np.float32 and out.min() >= 0.0 and out.max() <= 255.0
 
 
 def test_compressed_round_trip_and_gray_path():
