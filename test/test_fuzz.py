@@ -205,7 +205,7 @@ def test_detector_resolution_change_every_frame_does_not_flood(ros_context):
             lum = np.random.default_rng(k).integers(0, 255, (h, w), dtype=np.uint8)
             det.process(im.numpy_to_image(lum, "mono8", header=header_at(T0 + k / FPS, "c")))
         assert not sent, "a stream that never keeps its size never fills a window"
-        changes = [c for c in spy.calls if "stream changed" in c[1]]
+        changes = [c for c in spy.calls if "differs from the current" in c[1]]
         assert changes and all(c[2].get("throttle_duration_sec") for c in changes)
         assert len(spy.unthrottled(levels=("info", "warning", "error"))) <= 5
         # back to a steady stream: it bootstraps and publishes

@@ -1,7 +1,11 @@
 """Node ``detector``: camera frames in, directional Fourier spectra out.
 
 Subscribes ``image`` (sensor_msgs/Image, sensor-data QoS) or, with ``input: compressed``,
-``image/compressed`` (sensor_msgs/CompressedImage). Each frame runs the pure detector core
+``<resolved image topic>/compressed`` (sensor_msgs/CompressedImage), as image_transport
+does: ``-r image:=/camera/image_raw`` gives ``/camera/image_raw/compressed`` (a remapping of
+``image/compressed`` itself wins). A camera topic without any publisher after
+``NO_PUBLISHER_WARN_S`` is warned about (throttled), with the other input's topic when that
+one has a publisher. Each frame runs the pure detector core
 and is published on ``diver/spectra`` (PointCloud2, layout in ``diver_follow.wire``) with
 the source frame's header, optionally ``diver/debug_image``; ``/diagnostics`` once a
 second.
@@ -15,8 +19,15 @@ reader into that deque at once, so a slow frame never leaves a backlog behind it
 
 A malformed frame (any field that does not add up, an impossible ``nanosec``, or a stamp
 up to ``OUT_OF_ORDER_S`` older than the previous frame's) is skipped and counted in
-``frames_rejected_malformed`` without touching the detector's window; a bigger jump back
-(a bag loop) restarts the window. Warnings about skipped frames are throttled.
+``frames_rejected_malformed`` without touching the detector's window. A frame of another
+stream (encoding, width, height) or whose stamp jumps (more than the window forward, more
+than ``OUT_OF_ORDER_S`` back) is adopted only once ``ADOPT_FRAMES`` such frames in a row
+agree (``StreamGate``); until then each is skipped and counted in
+``frames_rejected_unadopted``, so a lone odd frame never restarts the window, and a bag
+loop or a new camera mode restarts it after ``ADOPT_FRAMES`` frames. A result holding a
+non-finite number is never published (counted in ``results_dropped_non_finite``).
+Warnings about skipped frames are throttled. After the context is shut down (a signal), a
+failing publish ends the frame silently: a stop is not an error.
 """
 
 from __future__ import annotations
@@ -41,8 +52,85 @@ from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDe
 
 
 # A frame at most this much older than the previous one is late (dropped and counted as
-# rejected); a bigger jump back is a new timeline (a bag loop) and restarts the window.
+# rejected); a bigger jump back is a new timeline (a bag loop), adopted once it persists.
 OUT_OF_ORDER_S = 1.0
+# Frames in a row a new stream or time base needs before it replaces the current one.
+ADOPT_FRAMES = 5
+# New streams followed at once (the oldest is forgotten beyond this).
+MAX_CANDIDATES = 4
+# Seconds without any publisher on the camera topic before the node warns.
+NO_PUBLISHER_WARN_S = 3.0
+# Result fields that go on the wire as floats: every one must be finite.
+_FLOAT_FIELDS = ("centre", "score", "start", "end", "velocity", "band_energy", "ratio",
+                 "similarity", "kick_hz", "amplitude", "freqs")
+
+
+class StreamGate:
+    """Decides which frames reach the detector core; pure Python, O(MAX_CANDIDATES) memory.
+
+    The adopted stream is a source key (encoding, width, height) and the stamp of its
+    last frame. ``admit(source, stamp, max_gap_s)`` returns ``(verdict, reason)``:
+
+    - ``"start"``: the first frame ever: its stream is adopted at once (nothing to keep);
+    - ``"accept"``: the adopted source, stamp in ``[last, last + max_gap_s]``;
+    - ``"late"``: the adopted source, stamp up to ``OUT_OF_ORDER_S`` s before ``last``;
+    - ``"adopt"``: the ``adopt_frames``-th candidate frame in a row of one source, stamps
+      rising by at most ``max_gap_s`` each, no accepted frame in between: it becomes the
+      adopted stream; the caller restarts its window;
+    - ``"candidate"``: any other frame (another source, or a stamp jump): not used.
+    """
+
+    def __init__(self, adopt_frames: int = ADOPT_FRAMES):
+        self.adopt_frames = int(adopt_frames)
+        self.source = None
+        self.last: float | None = None
+        self._cand: dict = {}   # source -> [frames in a row, last stamp]
+
+    def admit(self, source, stamp: float, max_gap_s: float) -> tuple[str, str]:
+        if self.source is None:
+            self._adopt(source, stamp)
+            return "start", ""
+        if source == self.source:
+            d = stamp - self.last
+            if 0.0 <= d <= max_gap_s:
+                self.last = stamp
+                self._cand.clear()
+                return "accept", ""
+            if -OUT_OF_ORDER_S <= d < 0.0:
+                return "late", (f"header.stamp: {stamp:.3f} s is {-d:.3f} s older than the "
+                                "last frame (out of order)")
+            why = (f"header.stamp: {stamp:.3f} s jumps {d:+.3f} s from the last frame "
+                   f"(beyond -{OUT_OF_ORDER_S:g} s .. +{max_gap_s:g} s)")
+        else:
+            why = f"stream {source} differs from the current {self.source}"
+        c = self._cand.pop(source, None)
+        if c is not None and 0.0 < stamp - c[1] <= max_gap_s:
+            c = [c[0] + 1, stamp]
+        else:
+            c = [1, stamp]
+        if c[0] >= self.adopt_frames:
+            old = (self.source, self.last)
+            self._adopt(source, stamp)
+            return "adopt", (f"{why}; adopted after {self.adopt_frames} frames in a row "
+                             f"(was {old[0]} at {old[1]:.3f} s)")
+        self._cand[source] = c
+        while len(self._cand) > MAX_CANDIDATES:
+            self._cand.pop(next(iter(self._cand)))
+        return "candidate", (f"{why}: not adopted until {self.adopt_frames} such frames "
+                             f"come in a row ({c[0]} so far)")
+
+    def _adopt(self, source, stamp: float) -> None:
+        self.source, self.last = source, stamp
+        self._cand.clear()
+
+
+def non_finite_fields(result) -> list[str]:
+    """Names of the result's wire float fields holding a NaN or inf (empty: all finite)."""
+    bad = [n for n in _FLOAT_FIELDS
+           if not np.isfinite(np.asarray(getattr(result, n), np.float64)).all()]
+    if not np.isfinite(float(result.frame_rate)):
+        bad.append("frame_rate")
+    return bad
 
 
 class DetectorNode(Node):
@@ -64,15 +152,17 @@ class DetectorNode(Node):
         self.frames_done = 0
         self.frames_inline = 0  # processed in the subscription callback
         self.dropped = 0
-        self.rejected = 0
+        self.rejected = 0       # malformed or late frames
+        self.unadopted = 0      # frames of a stream or time base not (yet) adopted
+        self.non_finite = 0     # results not published: a non-finite number in them
+        self.gate = StreamGate()
+        self._t_start = time.monotonic()
         self.proc_ms = collections.deque(maxlen=200)  # frame decode + core + publish
         self.core_ms = collections.deque(maxlen=200)  # the detector core alone
         self.last_status = "waiting for frames"
         self._said_status = None
-        self._source = None  # (encoding, width, height) of the current stream
-        self._last_stamp = None  # stamp of the last frame given to the core
         if ncfg.input == "compressed":
-            self.sub = self.create_subscription(CompressedImage, "image/compressed",
+            self.sub = self.create_subscription(CompressedImage, self._compressed_topic(),
                                                 self._on_frame, CAMERA_QOS)
         else:
             self.sub = self.create_subscription(Image, "image", self._on_frame, CAMERA_QOS)
@@ -87,6 +177,31 @@ class DetectorNode(Node):
             f"detector ready: {self.sub.topic_name} ({ncfg.input}) -> {self.pub.topic_name}, "
             f"{len(self.detector.directions())} directions, window "
             f"{self.core_params.config.window_s:g} s")
+
+    def _compressed_topic(self) -> str:
+        """``<resolved image>/compressed``, unless ``image/compressed`` is remapped itself."""
+        own = self.resolve_topic_name("image/compressed")
+        if own != self.resolve_topic_name("image/compressed", only_expand=True):
+            return own
+        return self.resolve_topic_name("image") + "/compressed"
+
+    def _check_publishers(self):
+        """Warn (throttled) when the camera topic has had no publisher for a while."""
+        if (self.frames_in.count or time.monotonic() - self._t_start < NO_PUBLISHER_WARN_S
+                or self.count_publishers(self.sub.topic_name) > 0):
+            return
+        topic = self.sub.topic_name
+        raw = self.node_params.config.input != "compressed"
+        other = (topic + "/compressed" if raw else
+                 topic[: -len("/compressed")] if topic.endswith("/compressed") else None)
+        hint = ""
+        if other and self.count_publishers(other) > 0:
+            hint = (f"; {other} has one: set input: {'compressed' if raw else 'raw'}"
+                    + (" (or replay with --decompress)" if raw else ""))
+        self.get_logger().warning(
+            f"no publisher on {topic} ({'raw' if raw else 'compressed'} input) after "
+            f"{time.monotonic() - self._t_start:.0f} s: no frames will come{hint}",
+            throttle_duration_sec=10.0)
 
     # ------------------------------------------------------------------ parameters
     def _load_reference(self):
@@ -178,6 +293,8 @@ class DetectorNode(Node):
         try:
             self.process(msg)
         except Exception as exc:  # never let one frame take the node down
+            if not self.context.ok():
+                return  # shutting down (a signal): the publisher's context is gone
             self.get_logger().error(f"frame skipped: unexpected error {exc!r}",
                                     throttle_duration_sec=2.0)
 
@@ -194,23 +311,31 @@ class DetectorNode(Node):
             return self._reject(f"header.stamp.nanosec: {msg.header.stamp.nanosec} is not "
                                 "below 1e9")
         stamp = wire.stamp_to_sec(msg.header.stamp)
-        last = self._last_stamp
-        if last is not None and last - OUT_OF_ORDER_S <= stamp < last:
-            # A late frame (a bigger jump back is a bag loop: the core restarts on it).
-            return self._reject(f"header.stamp: {stamp:.3f} s is {last - stamp:.3f} s older "
-                                "than the last frame (out of order)")
         with self._lock:
-            if self._source is not None and source != self._source:
-                self.get_logger().info(f"stream changed {self._source} -> {source}: reset",
+            verdict, why = self.gate.admit(source, stamp, self.detector.cfg.window_s)
+            if verdict == "late":
+                return self._reject(why)
+            if verdict == "candidate":
+                self.unadopted += 1
+                self.get_logger().warning(f"frame skipped ({self.unadopted} so far): {why}",
+                                          throttle_duration_sec=2.0)
+                return None
+            if verdict == "adopt":
+                self.get_logger().info(f"window restarted: {why}",
                                        throttle_duration_sec=2.0)
                 self.detector.reset()
-            self._source = source
-            self._last_stamp = stamp
             tc = time.perf_counter()
             result = self.detector.process(lum, stamp)
             core_ms = (time.perf_counter() - tc) * 1e3
         if result is None:
             self._say_status("bootstrapping: filling the first window")
+            return None
+        bad = non_finite_fields(result)
+        if bad:
+            self.non_finite += 1
+            self.get_logger().error(
+                f"result not published ({self.non_finite} so far): non-finite numbers in "
+                f"{', '.join(bad)} at stamp {stamp:.3f} s", throttle_duration_sec=2.0)
             return None
         self._say_status(result.status)
         out = wire.encode_spectra(result, msg.header)
@@ -249,6 +374,7 @@ class DetectorNode(Node):
         self.debug_pub.publish(im.numpy_to_image(canvas, "bgr8", header=msg.header))
 
     def _publish_diagnostics(self):
+        self._check_publishers()
         ms = np.asarray(self.proc_ms) if self.proc_ms else np.zeros(1)
         core = np.asarray(self.core_ms) if self.core_ms else np.zeros(1)
         ok = self.last_status == "ok"
@@ -259,6 +385,8 @@ class DetectorNode(Node):
             "frames_processed_in_callback": self.frames_inline,
             "frames_dropped_queue_full": self.dropped,
             "frames_rejected_malformed": self.rejected,
+            "frames_rejected_unadopted": self.unadopted,
+            "results_dropped_non_finite": self.non_finite,
             "processing_ms_median": f"{float(np.median(ms)):.3f}",
             "processing_ms_max": f"{float(ms.max()):.3f}",
             "core_ms_median": f"{float(np.median(core)):.3f}",
