@@ -4,7 +4,8 @@ whose pose integrates ``cmd_thrust``, so following can be tested end to end.
 Publishes ``image`` (sensor_msgs/Image bgr8, sensor-data QoS) and ``ground_truth``
 (diagnostic_msgs/DiagnosticArray, one status per visible diver, layout as in the bags)
 at ``fps``; subscribes ``cmd_thrust`` (geometry_msgs/WrenchStamped). Frames are stamped
-with the node's clock.
+with the node's clock. A tick that finds the context shut down (a signal) publishes
+nothing and raises nothing: a stop is not an error.
 """
 
 from __future__ import annotations
@@ -68,6 +69,16 @@ class SimNode(Node):
         self.sim.set_command(*vals, stamp=self.sim.t)
 
     def _on_timer(self):
+        if not self.context.ok():
+            return
+        try:
+            self._tick()
+        except Exception:
+            if self.context.ok():
+                raise
+            # the context went down during this tick (a signal): the publish failed
+
+    def _tick(self):
         now = now_sec(self)
         dt = 1.0 / self.params.config.fps if self._last_t is None else now - self._last_t
         self._last_t = now
