@@ -6,6 +6,9 @@ Messages go out as the recorded CDR bytes (no deserialisation), except that with
 ``decompress`` a ``CompressedImage`` topic is also published as ``sensor_msgs/Image``
 (bgr8) on the topic without ``/compressed``, the shape of a live camera.
 
+``replay_main`` (``diver-follow replay``) says in its start line every topic it publishes,
+with its type, and stops cleanly on Ctrl-C or SIGTERM: exit status 0 and the summary.
+
 ``TopicRecorder`` subscribes to topics (raw CDR) and writes them to an MCAP bag; counts
 are reported at the end, and the bag is closed cleanly on Ctrl-C.
 """
@@ -103,6 +106,20 @@ class BagPlayer(Node):
     def close(self):
         self.reader.close()
 
+    def published(self) -> list[tuple[str, str]]:
+        """(topic, message type) of everything ``play`` publishes, /clock included."""
+        out = [(t, self.reader.topics[t]) for t in self.topics]
+        out += [(p.topic_name, "sensor_msgs/msg/Image") for p in self.raw_pubs.values()]
+        if self.clock_pub is not None:
+            out.append(("/clock", "rosgraph_msgs/msg/Clock"))
+        return out
+
+    def _live(self) -> bool:
+        """False (and stop) once the context is shut down: nothing more can be sent."""
+        if not self.context.ok():
+            self.stop_event.set()
+        return not self.stop_event.is_set()
+
     def _publish_clock(self, t_ns: int):
         if self.clock_pub is None:
             return
@@ -137,11 +154,18 @@ class BagPlayer(Node):
                 if delay <= 0 or self.stop_event.is_set():
                     break
                 time.sleep(min(delay, 0.05))
-            self._publish_clock(t_ns)
-            self.pubs[topic].publish(bytes(raw))
-            self.stats.published[topic] += 1
-            if topic in self.raw_pubs:
-                self._publish_decompressed(topic, msgtype, raw)
+            if not self._live():
+                return
+            try:
+                self._publish_clock(t_ns)
+                self.pubs[topic].publish(bytes(raw))
+                self.stats.published[topic] += 1
+                if topic in self.raw_pubs:
+                    self._publish_decompressed(topic, msgtype, raw)
+            except RuntimeError:  # RCLError: the context went down under the publish
+                if self._live():
+                    raise
+                return
             last_t = t_ns
         self.stats.bag_s += (last_t - t_first) * 1e-9
 
@@ -201,23 +225,39 @@ class TopicRecorder(Node):
         return self.counts
 
 
+def start_line(player: BagPlayer) -> str:
+    """What ``diver-follow replay`` prints first: the bag, the rate, every topic it
+    publishes with its type, and a hint when a camera goes out compressed only."""
+    pubs = player.published()
+    line = (f"replaying {player.bag} at x{player.rate:g}, publishing: "
+            + ", ".join(f"{t} ({ty.split('/')[-1]})" for t, ty in pubs))
+    if (any(ty == "sensor_msgs/msg/CompressedImage" for _, ty in pubs)
+            and not any(ty == "sensor_msgs/msg/Image" for _, ty in pubs)):
+        line += ("\n  (camera frames go out compressed only: a detector needs "
+                 "input: compressed, or replay with --decompress for sensor_msgs/Image)")
+    return line
+
+
 def replay_main(a) -> int:
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init()
+    # Ctrl-C and SIGTERM only stop the player; the context stays valid until the end, so
+    # no publish can fail on a context a signal shut down.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     player = None
     try:
         player = BagPlayer(a.bag, rate=a.rate, start=a.start, loop=a.loop,
                            clock=not a.no_clock, topics=a.topics, decompress=a.decompress)
-        print(f"replaying {a.bag} at x{a.rate:g}: " + ", ".join(player.topics))
-        signal.signal(signal.SIGTERM, lambda *_: player.stop_event.set())
-        try:
-            stats = player.play()
-        except KeyboardInterrupt:
-            player.stop_event.set()
-            stats = player.stats
+        print(start_line(player), flush=True)
+        stop = player.stop_event
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        stats = player.play()
         for topic, n in stats.published.items():
             print(f"  {topic}: {n} messages")
+        if stop.is_set():
+            print("stopped by signal")
         return 0
     finally:
         if player is not None:

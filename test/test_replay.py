@@ -118,3 +118,60 @@ def test_recorder_writes_what_it_hears(tmp_path, ros_context, executor, spin):
     with open_bag(tmp_path / "rec") as bag:
         assert [m.data for _, _, _, m in bag.messages(["/chatter"])] == [f"m{k}"
                                                                           for k in range(10)]
+
+
+def test_start_line_names_every_published_topic_and_type(small_bag, ros_context):
+    from diver_follow.replay import start_line
+
+    player = BagPlayer(small_bag, context=ros_context)
+    try:
+        line = start_line(player)
+        assert "/camera/image_raw/compressed (CompressedImage)" in line
+        assert "/clock (Clock)" in line and "--decompress" in line
+    finally:
+        player.close()
+        player.destroy_node()
+    player = BagPlayer(small_bag, decompress=True, context=ros_context)
+    try:
+        line = start_line(player)
+        assert "/camera/image_raw (Image)" in line and "--decompress" not in line
+    finally:
+        player.close()
+        player.destroy_node()
+
+
+def test_play_stops_quietly_when_the_context_goes_down(small_bag, ros_context):
+    import rclpy
+
+    player = BagPlayer(small_bag, rate=1.0, context=ros_context)
+    th = _play_in_thread(player)
+    time.sleep(0.5)
+    rclpy.try_shutdown(context=ros_context)   # what a signal does to rclpy's context
+    th.join(5)
+    assert not th.is_alive() and player.stop_event.is_set()
+    assert 0 < player.stats.published["/camera/image_raw/compressed"] < 20
+    player.close()
+
+
+@pytest.mark.system
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_on_replay_exits_0_with_its_summary(sig):
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    proc = subprocess.Popen([sys.executable, "-m", "diver_follow.cli", "replay",
+                             str(root / "bags" / "pool")], cwd=root, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=dict(os.environ, PYTHONPATH=str(root)))
+    first = proc.stdout.readline()
+    assert first.startswith("replaying"), first
+    time.sleep(1.5)
+    proc.send_signal(getattr(signal, sig))
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, (out, err)
+    assert "messages" in out and "stopped by signal" in out
+    assert "Traceback" not in err and "RCLError" not in err, err
