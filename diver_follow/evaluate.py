@@ -12,7 +12,8 @@ Metrics (frames are matched by index):
 - ``centre_error_px`` (mean, median, p95) and the same as a fraction of the image diagonal:
   distance from the estimate to the nearest ground-truth centre, frames with both
 - ``time_to_acquire_s``: first ``tracking`` frame minus the first frame with a diver;
-  ``acquire_after_window_s`` subtracts the detector's window (its first possible output)
+  ``acquire_after_window_s`` subtracts the detector's window (its first possible output),
+  see ``acquire_after_window`` (the one definition ``track`` prints too)
 - ``reacquire_s``: after each loss of the track while a diver is in view, the time until
   it is tracking again (mean, max, count)
 - ``false_track_per_1000``: frames in the tracking state with no diver in view, per 1000
@@ -107,6 +108,27 @@ def _num(s) -> float:
         return math.nan
 
 
+def acquire_after_window(stamps, tracking, window_s: float, present=None) -> float | None:
+    """Seconds from the end of the detector's first full window over the diver to the
+    first ``tracking`` frame with a diver: t(first tracking frame with a diver) -
+    t(first frame with a diver) - ``window_s``, at least 0; None if never tracking.
+
+    ``stamps`` (s), ``tracking`` and ``present`` (bool) are per frame; without ground
+    truth (``present`` None) every frame counts as having a diver, so the time runs from
+    the first frame. ``track`` and ``evaluate`` both report this number.
+    """
+    stamps = np.asarray(stamps, float)
+    tracking = np.asarray(tracking, bool)
+    present = np.ones(len(stamps), bool) if present is None else np.asarray(present, bool)
+    if not present.any():
+        return None
+    hits = np.flatnonzero(tracking & present)
+    if not hits.size:
+        return None
+    first = int(np.argmax(present))
+    return max(float(stamps[hits[0]] - stamps[first]) - float(window_s), 0.0)
+
+
 def evaluate(track_rows: list[dict], gt: dict[int, GTFrame], image_size=(768, 576),
              window_s: float = 1.5) -> dict:
     diag = math.hypot(*image_size)
@@ -138,7 +160,8 @@ def evaluate(track_rows: list[dict], gt: dict[int, GTFrame], image_size=(768, 57
         after[:acq] = False
         res["hit_rate"] = float(inside[after].mean()) if after.any() else None
         res["time_to_acquire_s"] = float(stamps[acq] - stamps[first_diver])
-        res["acquire_after_window_s"] = max(res["time_to_acquire_s"] - window_s, 0.0)
+        res["acquire_after_window_s"] = acquire_after_window(stamps, tracking, window_s,
+                                                             present)
     else:
         res["hit_rate"] = 0.0 if present.any() else None
         res["time_to_acquire_s"] = None

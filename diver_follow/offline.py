@@ -31,15 +31,19 @@ class TrackRun:
     first_acquired_stamp: float | None = None
     best_frame: dict | None = None   # spectra snapshot for the plot
     first_stamp: float | None = None
+    window_s: float = 1.5            # the detector's window (s) in this run
 
     @property
     def fps(self) -> float:
         return self.frames / self.seconds if self.seconds > 0 else 0.0
 
     def summary(self) -> dict:
+        from diver_follow.evaluate import acquire_after_window
+
         tracking = sum(1 for r in self.rows if r["state"] == "tracking")
-        acq = (None if self.first_acquired_stamp is None or self.first_window_stamp is None
-               else self.first_acquired_stamp - self.first_window_stamp)
+        acq = acquire_after_window([float(r["stamp"]) for r in self.rows],
+                                   [r["state"] == "tracking" for r in self.rows],
+                                   self.window_s)
         return {"frames": self.frames,
                 "time_to_first_acquisition_s": acq,
                 "fraction_tracking": tracking / self.frames if self.frames else 0.0,
@@ -104,7 +108,7 @@ def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
     """The offline loop over ``(index, stamp, image)``: the same detector and tracker
     objects the nodes run, one call each per frame."""
     pipe = Pipeline(params_file=params)
-    run = TrackRun()
+    run = TrackRun(window_s=pipe.detector_config.window_s)
     writer = None
     bar = progress or Progress(None, False)
     t0 = time.perf_counter()
