@@ -158,20 +158,35 @@ def cmd_track(a):
     return 0
 
 
+# where ``evaluate`` looks for the truth of footage given without --gt: in an image folder,
+# and beside a video (``<name>.gt.csv`` as ``synth`` writes it first)
+GT_NAMES = ("ground_truth.csv", "gt.txt", "gt/gt.txt")
+
+
 def _gt_for(source: str, gt_path, tmp_dir: Path):
+    """The ground-truth file for ``source``: ``--gt``; a bag's /ground_truth topic; in an
+    image folder one of GT_NAMES; beside a video ``<name>.gt.csv`` or one of GT_NAMES."""
     if gt_path:
         return gt_path
-    from diver_follow.bags import read_truth
-    from diver_follow.footage import write_truth_csv
+    from diver_follow.evaluate import EvalError
+    from diver_follow.sources import open_source
 
     p = Path(source)
-    if p.is_dir() or p.suffix == ".mcap":
+    src = open_source(p)
+    if src.kind == "bag":
+        from diver_follow.bags import read_truth
+        from diver_follow.footage import write_truth_csv
+
         out = tmp_dir / "ground_truth.csv"
         write_truth_csv(out, read_truth(p))
         return out
-    from diver_follow.evaluate import EvalError
-
-    raise EvalError("--gt is needed: only a bag carries its own ground truth")
+    where = p if src.kind == "images" else p.parent
+    names = GT_NAMES if src.kind == "images" else (p.stem + ".gt.csv",) + GT_NAMES
+    for name in names:
+        if (where / name).is_file():
+            return where / name
+    raise EvalError(f"--gt is needed: no ground truth found for {p} (looked for "
+                    f"{', '.join(str(where / n) for n in names)})")
 
 
 def cmd_evaluate(a):
@@ -194,9 +209,9 @@ def cmd_evaluate(a):
         else:
             from diver_follow.offline import run_track
 
+            gt_path = _gt_for(a.source, a.gt, tmp)   # before the (long) tracking run
             run = run_track(a.source, None, params=a.params, fps=a.fps, progress=False)
             rows = run.rows
-            gt_path = _gt_for(a.source, a.gt, tmp)
         res = evaluate(rows, read_ground_truth(gt_path), image_size=size or (768, 576),
                        window_s=window)
     if a.plot:

@@ -84,6 +84,8 @@ def open_source(path: str | Path, fps: float | None = None, topic: str | None = 
         raise SourceError(f"{p}: no such file or folder")
     if fps is not None and not (fps > 0 and np.isfinite(fps)):
         raise SourceError(f"--fps must be a positive number, got {fps}")
+    if p.is_file() and p.stat().st_size == 0:
+        raise SourceError(f"{p}: empty file (0 bytes)")
     if p.is_dir():
         if (p / "metadata.yaml").is_file() or any(p.glob("*.mcap")) or any(p.glob("*.db3")):
             return Source(p, "bag", fps, topic)
