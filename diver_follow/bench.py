@@ -10,7 +10,7 @@ One run measures and prints, as it goes:
    conversion + ``cv2.resize(INTER_AREA)``) and the ratio detector / floor;
 3. how the cost grows with ``num_angles``, ``anchors_x`` x ``anchors_y``, ``window_s`` and
    ``work_width``;
-4. peers: OpenCV's KCF, CSRT and MIL (contrib build, in a separate venv ``.venv-bench``)
+4. peers: OpenCV's KCF, CSRT and MIL (contrib build, in a separate venv, ``bench_venv()``)
    initialised on the ground-truth box, on the same generated scenes as our offline
    pipeline: frames/s and hit rate;
 5. end-to-end latency through the three DDS node processes, camera publish -> thrust.
@@ -35,11 +35,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-# The peers' venv (opencv-contrib): beside the venv running the bench (the repo's .venv ->
-# .venv-bench, git-ignored), else in the user's cache; never inside an installed package.
-BENCH_VENV = Path(os.environ.get("DIVER_FOLLOW_BENCH_VENV") or (
-    Path(sys.prefix).parent / ".venv-bench" if sys.prefix != sys.base_prefix
-    else Path.home() / ".cache" / "diver_follow" / "venv-bench"))
+BENCH_VENV_ENV = "DIVER_FOLLOW_BENCH_VENV"
 SIZES = ((320, 240), (640, 480), (768, 576), (1280, 720))
 QUICK_SIZES = ((320, 240), (768, 576))
 ENCODINGS = ("mono8", "bgr8")
@@ -550,7 +546,7 @@ def run_core_subprocess(quick: bool) -> dict:
         cmd = [sys.executable, "-m", "diver_follow.bench", "--core", str(out)]
         if quick:
             cmd.append("--quick")
-        subprocess.run(cmd, env=one_core_env(), check=True, cwd=str(ROOT))
+        subprocess.run(cmd, env=one_core_env(), check=True)
         return json.loads(out.read_text())
 
 
@@ -611,10 +607,21 @@ def _dist_version(name: str) -> str | None:
         return None
 
 
+def bench_venv() -> Path:
+    """The peers' venv (opencv-contrib): ``$DIVER_FOLLOW_BENCH_VENV``, else
+    ``~/.cache/diver_follow/venv-bench`` (``outputs.user_cache``); never in the checkout
+    or an installed package."""
+    from diver_follow.outputs import user_cache
+
+    return Path(os.environ.get(BENCH_VENV_ENV) or user_cache("venv-bench"))
+
+
 def ensure_bench_venv() -> tuple[Path | None, str]:
-    """``.venv-bench`` with opencv-contrib-python-headless of the main OpenCV's version.
-    Returns (python or None, note)."""
+    """The peers' venv (``bench_venv()``) with opencv-contrib-python-headless of the main
+    OpenCV's version. Returns (python or None, note)."""
     import numpy as np
+
+    BENCH_VENV = bench_venv()
 
     cv_ver = (_dist_version("opencv-python-headless") or _dist_version("opencv-python")
               or _dist_version("opencv-contrib-python-headless"))
@@ -627,7 +634,7 @@ def ensure_bench_venv() -> tuple[Path | None, str]:
     if py.exists():
         r = subprocess.run([str(py), "-c", check], capture_output=True, text=True)
         if r.returncode == 0 and json.loads(r.stdout) == want:
-            return py, f"opencv-contrib-python-headless {cv_ver} in {BENCH_VENV.name}"
+            return py, f"opencv-contrib-python-headless {cv_ver} in {BENCH_VENV}"
     else:
         _say(f"   creating {BENCH_VENV} (first use) ...")
         r = subprocess.run([sys.executable, "-m", "venv", str(BENCH_VENV)],
@@ -635,14 +642,14 @@ def ensure_bench_venv() -> tuple[Path | None, str]:
         if r.returncode != 0:
             return None, f"python -m venv failed: {r.stderr.strip()[-300:]}"
     _say(f"   installing numpy=={want['numpy']} opencv-contrib-python-headless=={cv_ver} "
-         f"into {BENCH_VENV.name} ...")
+         f"into {BENCH_VENV} ...")
     r = subprocess.run([str(py), "-m", "pip", "install", "-q",
                         *(f"{k}=={v}" for k, v in want.items())],
                        capture_output=True, text=True)
     if r.returncode != 0:
-        return None, ("pip install into .venv-bench failed (no network?): "
+        return None, (f"pip install into {BENCH_VENV} failed (no network?): "
                       + (r.stderr.strip().splitlines() or ["?"])[-1])
-    return py, f"opencv-contrib-python-headless {cv_ver} in {BENCH_VENV.name}"
+    return py, f"opencv-contrib-python-headless {cv_ver} in {BENCH_VENV}"
 
 
 def _ours(frames) -> dict:
@@ -707,8 +714,7 @@ def run_peers(quick: bool = False, names=PEERS) -> dict:
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
             subprocess.run([sys.executable, "-m", "diver_follow.bench", "--scene", scene,
-                            str(seconds), str(tmp)], env=one_core_env(), check=True,
-                           cwd=str(ROOT))
+                            str(seconds), str(tmp)], env=one_core_env(), check=True)
             row = json.loads((tmp / "scene.json").read_text())
             npz = tmp / "frames.npz"
             if py is None:
@@ -770,7 +776,7 @@ def _stamp_of_cdr(data: bytes) -> int:
 
 
 def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None = None,
-                domain_id: int = 77, one_thread_nodes: bool = False) -> dict:
+                domain_id: int = 77, one_thread_nodes: bool = False, out=None) -> dict:
     """Camera publish -> /diver/spectra, /diver/track, /cmd_thrust through the three node
     processes, wall clock (``time.time_ns``, one clock for this process and DDS).
 
@@ -782,8 +788,10 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
     track written - spectra written, servo = command written - track written, then
     delivery = command received - written, callback = callback - received). The detector's
     core time (its /diagnostics ``core_ms_median``) is reported beside, and subtracted in
-    ``minus_core``."""
+    ``minus_core``. The node logs go to ``out`` (default ``./out/bench``)."""
     import threading
+
+    from diver_follow.outputs import out_dir
 
     from diver_follow.demo import ros_env, start_nodes, stop_nodes, wait_for
 
@@ -809,8 +817,8 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
               "/diver/track": "diagnostic_msgs.msg.DiagnosticArray",
               "/cmd_thrust": "geometry_msgs.msg.WrenchStamped"}
     imgs = _frames((768, 576), 40)
-    log_dir = ROOT / "out" / "bench"
-    log_dir.mkdir(parents=True, exist_ok=True)
+    log_dir = out_dir("bench", out)
+    _say(f"   node logs: {log_dir}/")
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
     procs = {}
@@ -1056,8 +1064,10 @@ def check_targets(res: dict) -> list[dict]:
     return out
 
 
-def run_bench(quick: bool = False, peers: bool = True, latency: bool = True) -> dict:
-    """Run the benchmark (printing tables as it goes); return the results as a dict."""
+def run_bench(quick: bool = False, peers: bool = True, latency: bool = True,
+              out=None) -> dict:
+    """Run the benchmark (printing tables as it goes); return the results as a dict.
+    The latency runs' node logs go to ``out`` (default ``./out/bench``)."""
     t0 = time.perf_counter()
     m = machine()
     _say(f"diver-follow bench{' --quick' if quick else ''}: {m['cpu']}, {m['cores']} cores, "
@@ -1071,11 +1081,12 @@ def run_bench(quick: bool = False, peers: bool = True, latency: bool = True) -> 
     if latency:
         _say("\n   latency, nodes with their ordinary environment (BLAS/OpenCV thread pools "
              "at their defaults):")
-        res["latency"] = run_latency(quick)
+        res["latency"] = run_latency(quick, out=out)
         if not quick:
             _say("\n   latency again, nodes with OMP/OPENBLAS/MKL_NUM_THREADS=1 and "
                  "OPENCV_FOR_THREADS_NUM=1:")
-            res["latency_one_thread_nodes"] = run_latency(quick, one_thread_nodes=True)
+            res["latency_one_thread_nodes"] = run_latency(quick, one_thread_nodes=True,
+                                                          out=out)
     res["targets"] = check_targets(res)
     if res["targets"]:
         _table("targets", ["target", "value", "goal", "met"],

@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     s = sub.add_parser("demo", help="the three nodes over DDS on the shipped bag (or --sim)")
-    s.add_argument("--bag", default=None, help="bag to replay (default: bags/pool)")
+    s.add_argument("--bag", default=None, help="bag to replay (default: the shipped "
+                   "bags/pool, from the installed share directory)")
     s.add_argument("--sim", action="store_true", help="closed-loop simulator instead of a bag")
     s.add_argument("--out", default="out/demo", help="folder for the recording, video, plot")
     s.add_argument("--duration", type=float, default=None, help="sim seconds (with --sim)")
@@ -109,9 +110,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quick", action="store_true", help="fewer frames and sizes")
     s.add_argument("--no-peers", action="store_true")
     s.add_argument("--no-latency", action="store_true")
+    s.add_argument("--out", default=None, help="folder for the node logs (default out/bench)")
 
     s = sub.add_parser("soak", help="long replay through the nodes: memory, queues, drops")
     s.add_argument("--bag-seconds", type=float, default=3600.0)
+    s.add_argument("--bag", default=None, help="bag to loop (default: the shipped bags/pool)")
     s.add_argument("--json", action="store_true")
 
     s = sub.add_parser("params", help="print the parameter tables as ROS 2 YAML")
@@ -302,7 +305,8 @@ def cmd_bench(a):
 
     # with --json the tables go to stderr, so stdout is the JSON alone
     with contextlib.redirect_stdout(sys.stderr) if a.json else contextlib.nullcontext():
-        res = run_bench(quick=a.quick, peers=not a.no_peers, latency=not a.no_latency)
+        res = run_bench(quick=a.quick, peers=not a.no_peers, latency=not a.no_latency,
+                        out=a.out)
     if a.json:
         print(json.dumps(res, indent=2))
     return 0
@@ -311,7 +315,7 @@ def cmd_bench(a):
 def cmd_soak(a):
     from diver_follow.soak import run_soak
 
-    res = run_soak(bag_seconds=a.bag_seconds)
+    res = run_soak(bag_seconds=a.bag_seconds, bag=a.bag)
     if a.json:
         print(json.dumps(res, indent=2))
     return 0

@@ -1,12 +1,12 @@
 """``diver-follow soak``: a long replay through the three nodes, watching for slow failures.
 
-The frames of ``bags/pool`` (SYNTHETIC footage) are decoded once and published as
-``sensor_msgs/Image`` (mono8) on ``image``, looping, with stamps continued across loops
-so the bag timeline never repeats, through DDS into real ``detector``, ``tracker`` and
-``servo`` nodes that share one executor with the publisher in this process. A frame is
-published whenever fewer than two are in flight (one in the detector's worker, at most one
-queued), i.e. as fast as the machine sustains without dropping,
-until ``bag_seconds`` of bag time have been sent.
+The frames of a bag (default: the shipped ``bags/pool``, SYNTHETIC footage) are decoded
+once and published as ``sensor_msgs/Image`` (mono8) on ``image``, looping, with stamps
+continued across loops so the bag timeline never repeats, through DDS into real
+``detector``, ``tracker`` and ``servo`` nodes that share one executor with the publisher
+in this process. A frame is published whenever fewer than two are in flight (one in the
+detector's worker, at most one queued), i.e. as fast as the machine sustains without
+dropping, until ``bag_seconds`` of bag time have been sent.
 
 Reported (printed and returned): frames published/processed, bag and wall seconds,
 resident memory (VmRSS) at start and end and its growth, ``/diagnostics`` messages
@@ -20,7 +20,7 @@ import math
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from diver_follow.outputs import shipped_bag
 
 
 def rss_kib() -> int:
@@ -48,7 +48,8 @@ def _load_frames(bag: Path):
 
 def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
              print_report: bool = True, max_wall_s: float | None = None) -> dict:
-    """Replay ``bag`` (default ``bags/pool``) for ``bag_seconds`` of bag time; see above."""
+    """Replay ``bag`` (default: the shipped ``bags/pool``, ``outputs.shipped_bag``) for
+    ``bag_seconds`` of bag time; see above. Writes no file."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -69,7 +70,9 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
 
     if not (bag_seconds > 0 and math.isfinite(bag_seconds)):
         raise BagError(f"--bag-seconds must be a positive number, got {bag_seconds}")
-    bag = Path(bag) if bag else ROOT / "bags" / "pool"
+    bag = Path(bag) if bag else shipped_bag("pool")
+    if not bag.exists():
+        raise BagError(f"no such bag: {bag}")
     frames, stamps = _load_frames(bag)
     if len(frames) < 2:
         raise BagError(f"{bag}: needs at least two camera frames to loop")
@@ -178,7 +181,8 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
             "bag": str(bag),
             "frames_published": sent,
             "frames_processed": det.frames_done,
-            "frames_bootstrapping": sent - det.frames_done - det.dropped - det.rejected,
+            "frames_bootstrapping": (sent - det.frames_done - det.dropped - det.rejected
+                                     - det.unadopted),
             "bag_seconds": round(sent * period, 3),
             "wall_seconds": round(wall, 3),
             "frames_per_wall_second": round(sent / max(wall, 1e-9), 2),
@@ -194,6 +198,7 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
             "queue_depth": det.node_params.config.queue_depth,
             "frames_dropped_queue_full": det.dropped,
             "frames_rejected_malformed": det.rejected,
+            "frames_rejected_unadopted": det.unadopted,
             "spectra_rejected": trk.bad_spectra,
             "track_messages_rejected": srv.bad_tracks,
             "cmd_non_finite_or_out_of_range": bad["cmd_non_finite_or_out_of_range"],

@@ -71,3 +71,44 @@ def test_a_zero_byte_video_is_an_empty_file_before_ffmpeg_speaks(tmp_path, capfd
         out, err = capfd.readouterr()
         assert code == 2 and "empty file" in err, err
         assert "moov" not in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------ where tools read and write
+def test_bench_peer_venv_lives_in_the_user_cache(monkeypatch, tmp_path):
+    import sys
+    from pathlib import Path
+
+    from diver_follow import bench
+
+    monkeypatch.delenv(bench.BENCH_VENV_ENV, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    venv = bench.bench_venv()
+    assert venv == tmp_path / "cache" / "diver_follow" / "venv-bench"
+    root = Path(bench.__file__).resolve().parent.parent
+    assert not venv.is_relative_to(root) and not venv.is_relative_to(sys.prefix)
+    monkeypatch.setenv(bench.BENCH_VENV_ENV, str(tmp_path / "mine"))
+    assert bench.bench_venv() == tmp_path / "mine"
+
+
+def test_tools_write_under_out_of_the_current_directory(monkeypatch, tmp_path):
+    from diver_follow.outputs import out_dir
+
+    monkeypatch.chdir(tmp_path)
+    assert out_dir("bench") == tmp_path / "out" / "bench" and (tmp_path / "out").is_dir()
+    assert out_dir("bench", tmp_path / "given") == tmp_path / "given"
+    a = cli.build_parser().parse_args(["bench", "--out", "x"])
+    assert a.out == "x"
+
+
+def test_soak_takes_a_bag_and_defaults_to_the_installed_one(tmp_path):
+    from diver_follow.bags import BagError
+    from diver_follow.outputs import shipped_bag
+    from diver_follow.pipeline import share_file
+    from diver_follow.soak import run_soak
+
+    assert shipped_bag("pool") == share_file("bags", "pool") and shipped_bag().is_dir()
+    a = cli.build_parser().parse_args(["soak", "--bag", str(tmp_path / "b"),
+                                       "--bag-seconds", "1"])
+    assert a.bag == str(tmp_path / "b")
+    with pytest.raises(BagError, match="no such bag"):
+        run_soak(bag_seconds=1.0, bag=tmp_path / "nope", print_report=False)
