@@ -161,18 +161,13 @@ def cmd_track(a):
     return 0
 
 
-# where ``evaluate`` looks for the truth of footage given without --gt: in an image folder,
-# and beside a video (``<name>.gt.csv`` as ``synth`` writes it first)
-GT_NAMES = ("ground_truth.csv", "gt.txt", "gt/gt.txt")
-
-
 def _gt_for(source: str, gt_path, tmp_dir: Path):
-    """The ground-truth file for ``source``: ``--gt``; a bag's /ground_truth topic; in an
-    image folder one of GT_NAMES; beside a video ``<name>.gt.csv`` or one of GT_NAMES."""
+    """The ground-truth file for ``source``: ``--gt``; a bag's /ground_truth topic; for
+    other footage the first of ``sources.truth_candidates`` that exists."""
     if gt_path:
         return gt_path
     from diver_follow.evaluate import EvalError
-    from diver_follow.sources import open_source
+    from diver_follow.sources import open_source, truth_candidates, truth_file
 
     p = Path(source)
     src = open_source(p)
@@ -183,13 +178,11 @@ def _gt_for(source: str, gt_path, tmp_dir: Path):
         out = tmp_dir / "ground_truth.csv"
         write_truth_csv(out, read_truth(p))
         return out
-    where = p if src.kind == "images" else p.parent
-    names = GT_NAMES if src.kind == "images" else (p.stem + ".gt.csv",) + GT_NAMES
-    for name in names:
-        if (where / name).is_file():
-            return where / name
-    raise EvalError(f"--gt is needed: no ground truth found for {p} (looked for "
-                    f"{', '.join(str(where / n) for n in names)})")
+    found = truth_file(src)
+    if found is None:
+        raise EvalError(f"--gt is needed: no ground truth found for {p} (looked for "
+                        f"{', '.join(str(c) for c in truth_candidates(src))})")
+    return found
 
 
 def cmd_evaluate(a):

@@ -106,7 +106,7 @@ def analyse(bag, rec_path, out_dir) -> dict:
                         if isinstance(v, tuple))
         lines.append(f"thrust commands: {th['n']}, all finite: {th['all_finite']}; range {rng}")
     write_csv(out_dir / "track.csv", rows)
-    run = TrackRun(rows=rows, frames=len(rows))
+    run = TrackRun(rows=rows, frames=len(rows), kick_band=kick_band(None))
     s = best_spectra(rec_path)
     if s is not None:
         b = int(s.candidates[0])
@@ -117,7 +117,8 @@ def analyse(bag, rec_path, out_dir) -> dict:
                           "freqs": s.freqs, "win": s.amplitude[b], "lose": s.amplitude[lose],
                           "win_dir": int(s.direction[b]), "lose_dir": int(s.direction[lose])}
     write_plot(out_dir / "demo.png", run)
-    _video(bag, tracks, out_dir / "demo.mp4")
+    _video(bag, tracks, out_dir / "demo.mp4",
+           {_ns(f.stamp): [tuple(d.box) for d in f.truth.divers] for f in truth})
     lines.append(f"annotated video: {out_dir / 'demo.mp4'}")
     lines.append(f"plot: {out_dir / 'demo.png'}; track CSV: {out_dir / 'track.csv'}")
     return {"lines": lines, "metrics": res, "thrust": th}
@@ -135,16 +136,30 @@ def _gt_frame(truth):
     return GTFrame([tuple(d.box) for d in truth.divers], [tuple(d.centre) for d in truth.divers])
 
 
-def _video(bag, tracks, path):
+def kick_band(params) -> tuple[float, float]:
+    """(low, high) Hz of the detector's kick band under the parameter file ``params``."""
+    from diver_follow.params import build_config
+    from diver_follow.pipeline import core_values, load_node_params
+    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+
+    cfg = build_config(DetectorConfig, DETECTOR_PARAMS,
+                       core_values(load_node_params(params, "detector"), DETECTOR_PARAMS))
+    return cfg.band_lo_hz, cfg.band_hi_hz
+
+
+def _video(bag, tracks, path, truth=None):
+    """The bag's frames with the recorded track and (``truth``: stamp key -> boxes) the
+    true boxes drawn, as mp4."""
     import cv2
 
-    from diver_follow.draw import draw_track
+    from diver_follow.draw import draw_track, draw_truth
 
     writer = None
     try:
         for stamp, img, _ in iter_images(bag):
             canvas = img if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
             canvas = np.ascontiguousarray(canvas).copy()
+            draw_truth(canvas, (truth or {}).get(_ns(stamp)))
             t = tracks.get(_ns(stamp))
             if t is not None:
                 cov = np.array([[t.cov_xx, t.cov_xy], [t.cov_xy, t.cov_yy]])

@@ -42,6 +42,19 @@ def draw_spectra(canvas: np.ndarray, result, max_lines: int = 400) -> np.ndarray
     return canvas
 
 
+TRUTH_COLOUR = (255, 0, 255)   # BGR magenta: never a track or score colour
+
+
+def draw_truth(canvas: np.ndarray, boxes) -> np.ndarray:
+    """Ground-truth boxes (x, y, w, h in px) as thin magenta rectangles labelled "truth"."""
+    for x, y, w, h in boxes or ():
+        p0, p1 = (int(x), int(y)), (int(x + w), int(y + h))
+        cv2.rectangle(canvas, p0, p1, TRUTH_COLOUR, 1, cv2.LINE_AA)
+        cv2.putText(canvas, "truth", (p0[0], max(p0[1] - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.4, TRUTH_COLOUR, 1, cv2.LINE_AA)
+    return canvas
+
+
 def draw_track(canvas: np.ndarray, state: str, x: float, y: float,
                cov: np.ndarray | None = None, label: str = "") -> np.ndarray:
     colours = {"tracking": (0, 255, 0), "lost": (0, 165, 255), "searching": (160, 160, 160)}

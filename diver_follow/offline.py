@@ -32,6 +32,7 @@ class TrackRun:
     best_frame: dict | None = None   # spectra snapshot for the plot
     first_stamp: float | None = None
     window_s: float = 1.5            # the detector's window (s) in this run
+    kick_band: tuple | None = None   # (low, high) Hz of the detector's kick band
 
     @property
     def fps(self) -> float:
@@ -94,8 +95,13 @@ def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, vide
                 total = bag.counts.get(bag.camera_topic(topic))
         except BagError:
             total = None  # the same error is raised, with its message, when reading frames
+    truth = None
+    if video is not None:
+        from diver_follow.sources import truth_boxes
+
+        truth = truth_boxes(src)
     run = run_frames(src.frames(), params=params, video=video, video_fps=src.fps or 10.0,
-                     progress=Progress(total, progress), limit=limit)
+                     progress=Progress(total, progress), limit=limit, truth=truth)
     if out_csv is not None:
         write_csv(out_csv, run.rows)
     if plot is not None:
@@ -104,11 +110,13 @@ def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, vide
 
 
 def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
-               limit=None) -> TrackRun:
+               limit=None, truth=None) -> TrackRun:
     """The offline loop over ``(index, stamp, image)``: the same detector and tracker
-    objects the nodes run, one call each per frame."""
+    objects the nodes run, one call each per frame. With ``video``, annotated frames are
+    written there, with the true boxes of ``truth`` (``sources.truth_boxes``) if given."""
     pipe = Pipeline(params_file=params)
-    run = TrackRun(window_s=pipe.detector_config.window_s)
+    cfg = pipe.detector_config
+    run = TrackRun(window_s=cfg.window_s, kick_band=(cfg.band_lo_hz, cfg.band_hi_hz))
     writer = None
     bar = progress or Progress(None, False)
     t0 = time.perf_counter()
@@ -134,7 +142,10 @@ def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
             if out.spectra is not None:
                 _keep_best(run, out.spectra, i)
             if video is not None:
-                writer = _write_video_frame(writer, video, img, out, video_fps)
+                from diver_follow.sources import boxes_for
+
+                writer = _write_video_frame(writer, video, img, out, video_fps,
+                                            boxes_for(truth, i, stamp))
             bar.update(run.frames, f"{est.state}")
     finally:
         bar.close()
@@ -170,12 +181,13 @@ def _keep_best(run: TrackRun, spectra, frame: int):
                       "lose_dir": int(spectra.direction[lose])}
 
 
-def _write_video_frame(writer, path, img, out, fps):
+def _write_video_frame(writer, path, img, out, fps, boxes=None):
     import cv2
 
-    from diver_follow.draw import draw_spectra, draw_track
+    from diver_follow.draw import draw_spectra, draw_track, draw_truth
 
     canvas = img.copy() if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    draw_truth(canvas, boxes)
     if out.spectra is not None:
         draw_spectra(canvas, out.spectra, max_lines=150)
     est = out.estimate
@@ -193,6 +205,18 @@ def _write_video_frame(writer, path, img, out, fps):
 
 
 def write_plot(path, run: TrackRun):
+    """``track_figure(run)`` saved as an image at ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig = track_figure(run)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def track_figure(run: TrackRun):
+    """The track over time (left) and the amplitude spectra of the best frame's winning
+    and a losing direction with the kick band shaded (right), as a matplotlib figure."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -218,6 +242,9 @@ def write_plot(path, run: TrackRun):
     ax.legend(loc="best", fontsize=8)
     ax = axes[1]
     bf = run.best_frame
+    if run.kick_band is not None:
+        lo, hi = run.kick_band
+        ax.axvspan(lo, hi, color="gold", alpha=0.25, label=f"kick band {lo:g}-{hi:g} Hz")
     if bf is not None:
         w = 0.4 * (bf["freqs"][1] - bf["freqs"][0]) if bf["freqs"].size > 1 else 0.1
         ax.bar(bf["freqs"] - w / 2, bf["win"], width=w, color="green",
@@ -228,9 +255,9 @@ def write_plot(path, run: TrackRun):
         ax.legend(fontsize=8)
     else:
         ax.set_title("no detection: no spectra to show")
+        if run.kick_band is not None:
+            ax.legend(fontsize=8)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("amplitude")
     fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    return fig

@@ -98,6 +98,59 @@ def open_source(path: str | Path, fps: float | None = None, topic: str | None = 
                       "folder of images")
 
 
+# where the truth of footage is looked for: in an image folder, and beside a video
+# (``<name>.gt.csv`` as ``diver-follow synth`` writes it, first)
+GT_NAMES = ("ground_truth.csv", "gt.txt", "gt/gt.txt")
+
+
+def truth_candidates(src: Source) -> list[Path]:
+    """The files that may hold the ground truth of a video or an image folder, in the
+    order they are tried (a bag carries its own: empty list)."""
+    if src.kind == "images":
+        return [src.path / n for n in GT_NAMES]
+    if src.kind == "video":
+        return [src.path.with_suffix(".gt.csv")] + [src.path.parent / n for n in GT_NAMES]
+    return []
+
+
+def truth_file(src: Source) -> Path | None:
+    """The first of ``truth_candidates(src)`` that exists, else None."""
+    return next((p for p in truth_candidates(src) if p.is_file()), None)
+
+
+def truth_boxes(src: Source) -> dict | None:
+    """Ground-truth boxes of a source as ``{("frame", index) or ("stamp", us): [(x, y, w,
+    h), ...]}`` (a bag by header stamp in whole microseconds, other footage by frame
+    index), or None when the source has no truth."""
+    if src.kind == "bag":
+        from diver_follow.bags import BagError, read_truth
+
+        try:
+            frames = read_truth(src.path)
+        except BagError:
+            return None
+        return {("stamp", int(round(f.stamp * 1e6))): [tuple(d.box) for d in f.truth.divers]
+                for f in frames}
+    path = truth_file(src)
+    if path is None:
+        return None
+    from diver_follow.evaluate import EvalError, read_ground_truth
+
+    try:
+        gt = read_ground_truth(path)
+    except EvalError:
+        return None
+    return {("frame", i): list(g.boxes) for i, g in gt.items()}
+
+
+def boxes_for(truth: dict | None, index: int, stamp: float) -> list | None:
+    """The true boxes of one frame from ``truth_boxes`` (None: no truth for it)."""
+    if not truth:
+        return None
+    got = truth.get(("frame", index))
+    return got if got is not None else truth.get(("stamp", int(round(stamp * 1e6))))
+
+
 def to_luminance(img: np.ndarray) -> np.ndarray:
     if img.ndim == 2:
         return img

@@ -112,3 +112,58 @@ def test_soak_takes_a_bag_and_defaults_to_the_installed_one(tmp_path):
     assert a.bag == str(tmp_path / "b")
     with pytest.raises(BagError, match="no such bag"):
         run_soak(bag_seconds=1.0, bag=tmp_path / "nope", print_report=False)
+
+
+# ------------------------------------------------------------ plot and video annotations
+def test_the_plot_shades_the_kick_band():
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from diver_follow.offline import TrackRun, track_figure
+
+    run = TrackRun(rows=[{"stamp": "0.0", "x": "", "y": "", "state": "searching"}],
+                   frames=1, kick_band=(1.0, 2.0))
+    run.best_frame = {"frame": 0, "score": 1.0, "freqs": np.linspace(0.5, 4, 8),
+                      "win": np.ones(8), "lose": np.ones(8), "win_dir": 1, "lose_dir": 2}
+    fig = track_figure(run)
+    try:
+        spans = [p for p in fig.axes[1].patches if "kick band" in str(p.get_label())]
+        assert len(spans) == 1 and spans[0].get_label() == "kick band 1-2 Hz"
+        x0, x1 = spans[0].get_x(), spans[0].get_x() + spans[0].get_width()
+        assert (x0, x1) == (1.0, 2.0)
+    finally:
+        plt.close(fig)
+
+
+def test_the_annotated_video_draws_the_true_box(tmp_path):
+    import cv2
+    import numpy as np
+
+    from diver_follow.offline import run_frames
+
+    frames = [(i, i / 10, np.full((96, 128, 3), 90, np.uint8)) for i in range(5)]
+    box = (30, 20, 50, 40)
+    path = tmp_path / "v.mp4"
+    run_frames(iter(frames), video=path, truth={("frame", i): [box] for i in range(5)})
+    cap = cv2.VideoCapture(str(path))
+    ok, img = cap.read()
+    cap.release()
+    assert ok
+    b, g, r = (img[..., k].astype(int) for k in range(3))
+    magenta = (b > 150) & (r > 150) & (g < 110)
+    x, y, w, h = box
+    assert magenta[y - 1:y + 2, x + 5:x + w - 5].mean() > 0.3, "top edge of the box"
+    assert magenta[y + 5:y + h - 5, x - 1:x + 2].mean() > 0.3, "left edge of the box"
+    assert not magenta[y + 8:y + h - 8, x + 8:x + w - 8].any(), "inside stays clear"
+
+
+def test_truth_boxes_of_every_source_kind(clips):
+    from diver_follow.sources import boxes_for, open_source, truth_boxes
+
+    for name, fps in (("bag", None), ("imgs", 10.0), ("clip.mp4", None)):
+        src = open_source(clips / name, fps=fps)
+        truth = truth_boxes(src)
+        assert truth, name
+        i, stamp, _ = next(iter(src.frames()))
+        boxes = boxes_for(truth, i, stamp)
+        assert boxes and len(boxes[0]) == 4, name
