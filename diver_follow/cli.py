@@ -39,7 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--bag", default=None, help="bag to replay (default: the shipped "
                    "bags/pool, from the installed share directory)")
     s.add_argument("--sim", action="store_true", help="closed-loop simulator instead of a bag")
-    s.add_argument("--out", default="out/demo", help="folder for the recording, video, plot")
+    s.add_argument("--out", default=None, help="folder for the recording, video, plot "
+                   "(default out/demo, with --sim out/demo_sim)")
+    s.add_argument("--record-camera", action="store_true",
+                   help="also record the camera images (large; off by default)")
     s.add_argument("--duration", type=float, default=None, help="sim seconds (with --sim)")
     s.add_argument("--rate", type=float, default=1.0, help="replay rate factor")
 

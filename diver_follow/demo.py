@@ -26,6 +26,7 @@ import numpy as np
 from diver_follow.pipeline import share_file
 
 CAMERA = "/camera/image_raw"
+DEFAULT_OUT = "out/demo"
 OUTPUTS = {
     "/diver/spectra": "sensor_msgs/msg/PointCloud2",
     "/diver/track": "diagnostic_msgs/msg/DiagnosticArray",
@@ -35,7 +36,10 @@ OUTPUTS = {
 
 
 def default_bag() -> Path:
-    return share_file("bags", "pool")
+    """The shipped bags/pool from the installed share directory."""
+    from diver_follow.outputs import shipped_bag
+
+    return shipped_bag("pool")
 
 
 def ros_env() -> dict:
@@ -111,7 +115,7 @@ def run_demo(a) -> int:
 
         return run_sim_demo(a)
     bag = Path(a.bag) if a.bag else default_bag()
-    out = Path(a.out)
+    out = Path(a.out or DEFAULT_OUT)
     env, rec_path = prepare_run(out, "outputs")
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -131,7 +135,9 @@ def run_demo(a) -> int:
         player = BagPlayer(bag, rate=a.rate, clock=True, decompress=True,
                            on_image_sent=lambda m: sent.__setitem__(_stamp_ns(m),
                                                                     time.monotonic()))
-        recorder = TopicRecorder(rec_path, OUTPUTS, on_message=_arrival_logger(arrivals))
+        topics = dict(OUTPUTS, **({CAMERA: "sensor_msgs/msg/Image"}
+                                  if getattr(a, "record_camera", False) else {}))
+        recorder = TopicRecorder(rec_path, topics, on_message=_arrival_logger(arrivals))
         raw_pub = next(iter(player.raw_pubs.values()), None)
         if raw_pub is None:
             raise BagError(f"{bag}: no CompressedImage camera topic to replay as {CAMERA}")
@@ -184,6 +190,8 @@ def _arrival_logger(arrivals):
     classes = {t: msg_class(ty) for t, ty in OUTPUTS.items()}
 
     def on_message(topic, data):
+        if topic not in classes:
+            return   # the camera, when it is recorded: no latency to take
         now = time.monotonic()
         try:
             m = deserialize_message(data, classes[topic])
