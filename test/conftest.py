@@ -87,3 +87,12 @@ def spin_until(executor, predicate, timeout: float = 5.0, step: float = 0.01) ->
 @pytest.fixture
 def spin():
     return spin_until
+
+
+def pytest_collection_modifyitems(config, items):
+    """Apply the ``system``/``slow`` tiers listed in test/tiers.py."""
+    from tiers import marker_for
+
+    for item in items:
+        for name in marker_for(item.path.name, item.originalname or item.name):
+            item.add_marker(getattr(pytest.mark, name))

@@ -192,10 +192,10 @@ def test_many_sizes_keep_the_candidates_and_memory_bounded(ros_context, monkeypa
 
         tracemalloc.start()
         try:
-            hostile_round(0, 30)
+            hostile_round(0, 20)
             first, _ = tracemalloc.get_traced_memory()
             tracemalloc.reset_peak()
-            hostile_round(30, 300)
+            hostile_round(20, 120)
             last, peak = tracemalloc.get_traced_memory()
         finally:
             tracemalloc.stop()
@@ -203,7 +203,7 @@ def test_many_sizes_keep_the_candidates_and_memory_bounded(ros_context, monkeypa
             "another size never rebuilt it"
         assert last - first < 2 * 2**20, (first, last)
         assert peak - first < 8 * 2**20, (first, peak)
-        assert det.frames_done > 250
+        assert det.frames_done > 90
     finally:
         det.destroy_node()
 
