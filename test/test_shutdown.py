@@ -48,3 +48,14 @@ def test_detector_frame_after_shutdown_logs_no_error(ros_context):
         det._process_safely(good_image(k))
     assert not [c for c in spy.calls if c[0] == "error"], spy.calls
     det.destroy_node()
+
+
+def test_detector_reader_take_after_shutdown_says_nothing(ros_context):
+    det = DetectorNode(context=ros_context)
+    spy = spy_logger(det)
+    rclpy.try_shutdown(context=ros_context)
+    det.sub.destroy()        # what a shut-down context leaves: no usable reader
+
+    assert det._take_pending() == []
+    assert not [c for c in spy.calls if c[0] in ("warning", "error")], spy.calls
+    det.destroy_node()

@@ -269,6 +269,8 @@ class DetectorNode(Node):
                 self.frames_in.tick()
         except Exception as exc:  # an rclpy without this take, a destroyed subscription:
             # the executor delivers the rest through the callback as before
+            if not self.context.ok():
+                return out   # shutting down (a signal): nothing to say
             self.get_logger().warning(f"direct take from the camera reader unavailable "
                                       f"({exc!r}); frames come through the callback",
                                       once=True)
