@@ -208,9 +208,16 @@ def cmd_evaluate(a):
         else:
             from diver_follow.offline import run_track
 
-            gt_path = _gt_for(a.source, a.gt, tmp)   # before the (long) tracking run
+            from diver_follow.sources import open_source
+
+            # footage's truth file is looked for before the (long) tracking run; a bag's
+            # own truth after it, so that a broken bag is reported as footage first
+            is_bag = open_source(a.source, fps=a.fps).kind == "bag"
+            gt_path = None if is_bag else _gt_for(a.source, a.gt, tmp)
             run = run_track(a.source, None, params=a.params, fps=a.fps, progress=False)
             rows = run.rows
+            if gt_path is None:
+                gt_path = _gt_for(a.source, a.gt, tmp)
         res = evaluate(rows, read_ground_truth(gt_path), image_size=size or (768, 576),
                        window_s=window)
     if a.plot:
