@@ -36,9 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     s = sub.add_parser("demo", help="the three nodes over DDS on the shipped bag (or --sim)")
-    s.add_argument("--bag", default=None, help="bag to replay (default: bags/pool)")
+    s.add_argument("--bag", default=None, help="bag to replay (default: the shipped "
+                   "bags/pool, from the installed share directory)")
     s.add_argument("--sim", action="store_true", help="closed-loop simulator instead of a bag")
-    s.add_argument("--out", default="out/demo", help="folder for the recording, video, plot")
+    s.add_argument("--out", default=None, help="folder for the recording, video, plot "
+                   "(default out/demo, with --sim out/demo_sim)")
+    s.add_argument("--record-camera", action="store_true",
+                   help="also record the camera images (large; off by default)")
     s.add_argument("--duration", type=float, default=None, help="sim seconds (with --sim)")
     s.add_argument("--rate", type=float, default=1.0, help="replay rate factor")
 
@@ -124,9 +128,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quick", action="store_true", help="fewer frames and sizes")
     s.add_argument("--no-peers", action="store_true")
     s.add_argument("--no-latency", action="store_true")
+    s.add_argument("--out", default=None, help="folder for the node logs (default out/bench)")
 
     s = sub.add_parser("soak", help="long replay through the nodes: memory, queues, drops")
     s.add_argument("--bag-seconds", type=float, default=3600.0)
+    s.add_argument("--bag", default=None, help="bag to loop (default: the shipped bags/pool)")
     s.add_argument("--json", action="store_true")
 
     s = sub.add_parser("params", help="print the parameter tables as ROS 2 YAML")
@@ -174,19 +180,27 @@ def cmd_track(a):
 
 
 def _gt_for(source: str, gt_path, tmp_dir: Path):
+    """The ground-truth file for ``source``: ``--gt``; a bag's /ground_truth topic; for
+    other footage the first of ``sources.truth_candidates`` that exists."""
     if gt_path:
         return gt_path
-    from diver_follow.bags import read_truth
-    from diver_follow.footage import write_truth_csv
+    from diver_follow.evaluate import EvalError
+    from diver_follow.sources import open_source, truth_candidates, truth_file
 
     p = Path(source)
-    if p.is_dir() or p.suffix == ".mcap":
+    src = open_source(p)
+    if src.kind == "bag":
+        from diver_follow.bags import read_truth
+        from diver_follow.footage import write_truth_csv
+
         out = tmp_dir / "ground_truth.csv"
         write_truth_csv(out, read_truth(p))
         return out
-    from diver_follow.evaluate import EvalError
-
-    raise EvalError("--gt is needed: only a bag carries its own ground truth")
+    found = truth_file(src)
+    if found is None:
+        raise EvalError(f"--gt is needed: no ground truth found for {p} (looked for "
+                        f"{', '.join(str(c) for c in truth_candidates(src))})")
+    return found
 
 
 def cmd_evaluate(a):
@@ -209,9 +223,16 @@ def cmd_evaluate(a):
         else:
             from diver_follow.offline import run_track
 
+            from diver_follow.sources import open_source
+
+            # footage's truth file is looked for before the (long) tracking run; a bag's
+            # own truth after it, so that a broken bag is reported as footage first
+            is_bag = open_source(a.source, fps=a.fps).kind == "bag"
+            gt_path = None if is_bag else _gt_for(a.source, a.gt, tmp)
             run = run_track(a.source, None, params=a.params, fps=a.fps, progress=False)
             rows = run.rows
-            gt_path = _gt_for(a.source, a.gt, tmp)
+            if gt_path is None:
+                gt_path = _gt_for(a.source, a.gt, tmp)
         res = evaluate(rows, read_ground_truth(gt_path), image_size=size or (768, 576),
                        window_s=window)
     if a.plot:
@@ -317,7 +338,8 @@ def cmd_bench(a):
 
     # with --json the tables go to stderr, so stdout is the JSON alone
     with contextlib.redirect_stdout(sys.stderr) if a.json else contextlib.nullcontext():
-        res = run_bench(quick=a.quick, peers=not a.no_peers, latency=not a.no_latency)
+        res = run_bench(quick=a.quick, peers=not a.no_peers, latency=not a.no_latency,
+                        out=a.out)
     if a.json:
         print(json.dumps(res, indent=2))
     return 0
@@ -326,7 +348,7 @@ def cmd_bench(a):
 def cmd_soak(a):
     from diver_follow.soak import run_soak
 
-    res = run_soak(bag_seconds=a.bag_seconds)
+    res = run_soak(bag_seconds=a.bag_seconds, bag=a.bag)
     if a.json:
         print(json.dumps(res, indent=2))
     return 0
