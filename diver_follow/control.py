@@ -51,6 +51,10 @@ module holds everything between the two that is not message plumbing:
     from a range proxy), a watchdog and the axis/sign mapping to a wrench. See its
     docstring for the conventions.
 
+``ServoLoop``
+    What the servo node runs: a ``ServoController`` fed on the shared stamp clock
+    (``stamps.StampTimeline``), with the outlier-stamp rule and its counters.
+
 ``SERVO_PARAMS`` / ``ServoConfig``
     The servo node's parameter table and the frozen config built from it with
     ``params.build_config(ServoConfig, SERVO_PARAMS, values)``.
@@ -75,12 +79,13 @@ from .params import ParamSpec, build_config
 
 __all__ = [
     "ANTIWINDUP_STRATEGIES", "AXES", "Command", "Estimate", "MODES", "PID", "PIDGains",
-    "SERVO_PARAMS", "ServoConfig", "ServoController", "TRACK_STATES", "default_config",
+    "SERVO_PARAMS", "ServoConfig", "ServoController", "ServoLoop", "TRACK_STATES",
+    "default_config",
 ]
 
 ANTIWINDUP_STRATEGIES = ("back_calculation", "conditional", "none")
 AXES = ("surge", "heave", "yaw")
-TRACK_STATES = ("searching", "tracking", "lost")
+TRACK_STATES = ("searching", "tracking", "coasting", "lost")
 MODES = ("disabled", "active", "stale", "lost", "ramping_down")
 VERTICAL_AXES = ("heave", "pitch", "both")
 
@@ -94,6 +99,9 @@ MAX_IMAGE_COORD = 10.0
 MIN_DT = 1.0e-3
 MAX_RATE = 1.0e3
 MAX_RANGE_RATIO = 100.0
+# A track stamp more than this (s) after the last one is an outlier unless it starts a
+# sustained new timeline (stamps.StampGuard).
+MAX_STAMP_STEP = 10.0
 
 
 def _finite(*values: float) -> bool:
@@ -522,7 +530,11 @@ class Estimate:
     left, y down), ``image_w``/``image_h`` (px), ``vx``/``vy`` the tracker's image velocity
     (px/s, NaN if unknown), ``range_proxy`` a quantity that GROWS as the diver gets closer
     (apparent size as a fraction of image height, or the tracker's amplitude; NaN if
-    unknown, then surge stays at zero). No validation here: the servo copes with anything.
+    unknown, then surge stays at zero; a value <= 0 is not physical and commands no
+    surge). ``coasting`` is true when no measurement corrected the track at ``stamp``
+    (the position is a prediction) and ``time_since_update`` (s) is how long before
+    ``stamp`` the last measurement was (NaN if unknown: taken as 0). No validation here:
+    the servo copes with anything.
     """
 
     stamp: float
@@ -534,6 +546,16 @@ class Estimate:
     vx: float = math.nan
     vy: float = math.nan
     range_proxy: float = math.nan
+    coasting: bool = False
+    time_since_update: float = 0.0
+
+    def measured_at(self) -> float:
+        """Stamp (s) of the measurement this estimate rests on: ``stamp -
+        time_since_update`` (``stamp`` when that is unknown or negative)."""
+        tsu = self.time_since_update
+        if _finite(tsu) and tsu > 0.0:
+            return self.stamp - tsu
+        return self.stamp
 
 
 @dataclass(frozen=True)
@@ -638,10 +660,14 @@ class ServoController:
     ``stale_timeout``; estimates less than ``MIN_DT`` after the last step wait for the
     next one); between estimates the command is held.
 
-    Watchdog: the track is good when ``state == "tracking"`` and
-    ``|now - stamp| <= stale_timeout``. Otherwise every axis ramps linearly from its last
-    output to zero, reaching it ``ramp_down_time`` after the onset (the stamp of the
-    non-tracking estimate, ``stamp + stale_timeout`` for a stale one, ``now`` for None),
+    Watchdog: the track is good when ``state == "tracking"`` (a "coasting" state counts
+    as lost), its measurement is at most ``stale_timeout`` old (``now -
+    estimate.measured_at()``) and it is not stamped more than that in the future. A
+    tracking estimate with ``coasting`` set (one predicted between measurements) holds
+    the command: the PIDs step only on measured positions. Otherwise every axis ramps
+    linearly from its last output to zero, reaching it ``ramp_down_time`` after the
+    onset (the stamp of the non-tracking estimate, ``measured_at + stale_timeout`` for a
+    stale one, ``now`` for None),
     so zero is reached no later than ``stamp + stale_timeout + ramp_down_time`` and stays
     zero; the integrators are reset at the start of the ramp. A stale track is never
     extrapolated. Each axis also has its own watchdog: an axis whose measurement has been
@@ -725,8 +751,9 @@ class ServoController:
         status, onset = self._classify(now, estimate)
         if status == "active":
             assert estimate is not None
-            if self._last_stamp is None or estimate.stamp > self._last_stamp:
-                self._step_axes(estimate)
+            newer = self._last_stamp is None or estimate.stamp > self._last_stamp
+            if newer and not getattr(estimate, "coasting", False):
+                self._step_axes(estimate)  # never on a predicted (coasting) position
                 self._last_stamp = estimate.stamp
             for ax in self._axes.values():
                 live = ax.last_good is not None and now - ax.last_good <= cfg.stale_timeout
@@ -748,7 +775,13 @@ class ServoController:
         return self._command(mode)
 
     def _classify(self, now: float, est: Estimate | None) -> tuple[str, float]:
-        """("active" | "stale" | "lost", onset time of the loss)."""
+        """("active" | "stale" | "lost", onset time of the loss).
+
+        The rule for what counts as lost lives here: any state but "tracking" (so
+        "coasting", "lost", "searching" and garbage) is lost. A tracking estimate is
+        stale when its measurement (``Estimate.measured_at``) is older than
+        ``stale_timeout`` at ``now``, or when it is stamped more than that in the future.
+        """
         if est is None:
             return "stale", now
         stamp = getattr(est, "stamp", math.nan)
@@ -756,10 +789,14 @@ class ServoController:
             return "stale", now
         if getattr(est, "state", None) != "tracking":
             return "lost", stamp
-        age = now - stamp
+        try:
+            measured = est.measured_at()
+        except (AttributeError, TypeError):
+            measured = stamp
+        age = now - measured
         if age > self._cfg.stale_timeout:
-            return "stale", stamp + self._cfg.stale_timeout
-        if age < -self._cfg.stale_timeout:  # stamped in the future: wrong clock
+            return "stale", measured + self._cfg.stale_timeout
+        if now - stamp < -self._cfg.stale_timeout:  # stamped in the future: wrong clock
             return "stale", now
         return "active", now
 
@@ -801,6 +838,77 @@ class ServoController:
         return self._axes[axis].pid
 
 
+class ServoLoop:
+    """The servo as a node runs it: estimates and timer ticks in, commands out. ROS-free.
+
+    Holds a :class:`ServoController`, the newest estimate and the input stream's
+    :class:`diver_follow.stamps.StampTimeline`, the one clock model for the age of an
+    estimate: ``now`` for the controller is the local clock mapped into the stamp
+    timeline (never decreasing), so a late but in-order estimate is older, never a
+    clock running backwards.
+
+    * ``on_estimate(est, clock)``: ``clock`` is the local time (s, any time base) at
+      arrival. A lone outlier stamp (more than ``MAX_STAMP_STEP`` s ahead, or older than
+      the last by more than ``stale_timeout``) is dropped and counted and returns None; a
+      stamp slightly older than the last is ignored (None). ``stamps.JUMP_CONFIRM``
+      consecutive consistent outliers are a new timeline (a bag loop): the controller is
+      reset and the estimate used. Otherwise returns the command.
+    * ``on_tick(clock)``: the timer; None right after an estimate was answered (within
+      half a servo period), else the command at ``now``. Before any estimate: zeros.
+
+    ``counts()``: ``commands_zeroed_while_tracking`` (commands from an enabled servo
+    holding a fresh "tracking" estimate whose mode is not "active": must stay 0),
+    ``stamp_outliers``, ``stamp_jumps``, ``stamp_stale``.
+    """
+
+    def __init__(self, cfg: ServoConfig | None = None) -> None:
+        from .stamps import StampTimeline
+
+        self.ctl = ServoController(cfg)
+        self.timeline = StampTimeline(MAX_STAMP_STEP, self.ctl.config.stale_timeout)
+        self.estimate: Estimate | None = None
+        self.zeroed_while_tracking = 0
+        self._last_arrival: float | None = None
+
+    def set_config(self, cfg: ServoConfig) -> None:
+        self.ctl.set_config(cfg)
+        self.timeline.guard.back_tolerance = cfg.stale_timeout
+
+    def on_estimate(self, est: Estimate, clock: float) -> Command | None:
+        verdict = self.timeline.accept(est.stamp, clock)
+        if verdict in ("stale", "outlier"):
+            return None
+        if verdict == "jump":
+            self.ctl.reset()
+        self.estimate = est
+        self._last_arrival = clock
+        return self.command(clock)
+
+    def on_tick(self, clock: float) -> Command | None:
+        if (self._last_arrival is not None
+                and clock - self._last_arrival < 0.5 / self.ctl.config.rate):
+            return None
+        return self.command(clock)
+
+    def command(self, clock: float) -> Command:
+        """The command at local time ``clock`` (what ``on_tick`` returns when due)."""
+        now = self.timeline.now(clock)
+        if not _finite(now):  # no estimate yet
+            return Command.zero("stale" if self.ctl.enabled else "disabled")
+        cmd = self.ctl.update(now, self.estimate)
+        est = self.estimate
+        if (self.ctl.enabled and est is not None and est.state == "tracking"
+                and cmd.mode != "active"
+                and now - est.measured_at() <= self.ctl.config.stale_timeout
+                and now - est.stamp >= -self.ctl.config.stale_timeout):
+            self.zeroed_while_tracking += 1
+        return cmd
+
+    def counts(self) -> dict[str, int]:
+        return {"commands_zeroed_while_tracking": self.zeroed_while_tracking,
+                **self.timeline.counts()}
+
+
 def _image_coord(pos: float, size: float, vel: float) -> tuple[float, float]:
     """Pixel position/velocity -> (normalised coordinate in [-1, 1] on the image, rate)."""
     if not (_finite(pos, size) and size >= 1.0):
@@ -816,10 +924,12 @@ def _image_coord(pos: float, size: float, vel: float) -> tuple[float, float]:
 
 
 def _range_ratio(proxy: float, setpoint: float) -> float:
-    if not _finite(proxy):
+    """range_proxy / setpoint, or NaN (no surge) for a proxy that is not finite, <= 0
+    (the tracker never produces one) or beyond ``MAX_RANGE_RATIO``."""
+    if not (_finite(proxy) and proxy > 0.0):
         return math.nan
     r = proxy / setpoint
-    return r if 0.0 <= r <= MAX_RANGE_RATIO else math.nan
+    return r if 0.0 < r <= MAX_RANGE_RATIO else math.nan
 
 
 def _clean(v: float) -> float:

@@ -24,10 +24,14 @@ The detector hands over, once per frame, a ranked list of :class:`Candidate` (be
   best confirmed tracklet (new filter and signature). A diver who stops kicking, swims
   off or is hidden no longer leaves the track waiting for it while another is in view.
 
-Time comes only from the stamps passed in: dt = 0 updates without predicting, dt < 0
-(a bag loop) resets the track, a dt longer than ``lost_timeout`` is a gap (counted; the
-mean is only propagated for ``predict_timeout`` past the last measurement, the covariance
-grows for the whole gap).
+Time comes only from the stamps passed in, checked by the shared rule of
+:class:`diver_follow.stamps.StampGuard`: dt = 0 updates without predicting; a lone frame
+stamped in the past (beyond ``stale_tolerance_s``) or more than 2 x ``forget_timeout`` in
+the future is dropped and counted (``stamp_outliers``); only ``stamps.JUMP_CONFIRM``
+consecutive such frames consistent with each other (a bag loop) reset the track
+(``stamp_jumps``); a dt longer than ``lost_timeout`` is a gap (counted; the mean is only
+propagated for ``predict_timeout`` past the last measurement, the covariance grows for the
+whole gap).
 
 Measured on generated data (10 Hz frames, detections with 10 px noise per axis, so a raw
 detection is 14.1 px RMS off; ``test/test_tracking.py`` re-checks each claim):
@@ -68,10 +72,12 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from .params import ParamSpec, build_config
+from .stamps import StampGuard
 
 STATES = ("searching", "tracking", "lost")
 MAX_WARNINGS = 100
 MAX_TRACKLETS = 8
+MAX_COORD_PX = float(1 << 20)   # no image is wider (wire.MAX_IMAGE_SIDE)
 
 # --------------------------------------------------------------------------------------
 # Parameters
@@ -305,6 +311,15 @@ class TrackEstimate:
     @property
     def has_track(self) -> bool:
         return self.state != "searching"
+
+
+def reported_state(est: TrackEstimate, predict_timeout: float) -> str:
+    """The state to publish for ``est``: "coasting" for a "tracking" estimate whose last
+    measurement is more than ``predict_timeout`` s old (its mean is no longer even
+    predicted, only held), else ``est.state``. Consumers count "coasting" as lost."""
+    if est.state == "tracking" and est.time_since_update > predict_timeout:
+        return "coasting"
+    return est.state
 
 
 # --------------------------------------------------------------------------------------
@@ -574,7 +589,8 @@ class _Tracklet:
 
 _STAT_KEYS = ("frames", "updates", "gated_out", "signature_rejected", "invalid_candidates",
               "empty_frames", "acquisitions", "reacquisitions", "lost_events", "forgotten",
-              "tentative_dropped", "resets", "gaps", "dt_zero", "stale_frames", "switches")
+              "tentative_dropped", "resets", "gaps", "dt_zero", "stale_frames", "switches",
+              "stamp_outliers", "stamp_jumps", "filter_failures")
 
 
 class DiverTracker:
@@ -588,10 +604,13 @@ class DiverTracker:
     normalised innovation squared of the last update (NaN if none). ``stats`` counts:
     frames, updates (gated measurements used), gated_out (candidates outside the gate),
     signature_rejected (inside the gate but unlike a mature signature),
-    invalid_candidates (non-finite), empty_frames, acquisitions (tracks confirmed),
+    invalid_candidates (non-finite, or a centre more than an image size outside the
+    image), empty_frames, acquisitions (tracks confirmed),
     reacquisitions (lost -> tracking), lost_events, forgotten, tentative_dropped, resets
     (with ``last_reset_reason``), gaps (dt > lost_timeout), dt_zero, stale_frames,
-    switches (hand-overs to another diver's tracklet).
+    switches (hand-overs to another diver's tracklet), stamp_outliers (lone frames with
+    an outlier stamp, dropped), stamp_jumps (sustained jumps, each a reset),
+    filter_failures (numerical failures of the UKF, each a reset).
 
     Lifecycle, with t = time since the last gated measurement:
     "searching" (no track, or a tentative one with fewer than ``confirm_hits`` hits; a
@@ -616,6 +635,7 @@ class DiverTracker:
         self.last_nis = math.nan
         self._track: _Track | None = None
         self._t: float | None = None
+        self._stamps = StampGuard(2.0 * self.cfg.forget_timeout, self.cfg.stale_tolerance_s)
         self._measured = False  # whether the last frame was corrected by a measurement
         self._others: list[_Tracklet] = []   # tracklets of the candidates the track leaves
         self._claimed: set[int] = set()      # ids of this frame's candidates in the gate
@@ -655,6 +675,15 @@ class DiverTracker:
         self.last_reset_reason = reason
         self._warn(f"tracker reset: {reason}")
 
+    def _guard_stamp(self, stamp: float) -> str:
+        """The shared stamp rule (``stamps.StampGuard``) with this config's tolerances."""
+        g = self._stamps
+        g.max_forward = 2.0 * self.cfg.forget_timeout
+        g.back_tolerance = self.cfg.stale_tolerance_s
+        if self._t is None:
+            g.reset()
+        return g.check(stamp)
+
     def drain_warnings(self) -> list[str]:
         """Return the pending warnings and clear them (the node logs them)."""
         out, self.warnings = self.warnings, []
@@ -677,12 +706,20 @@ class DiverTracker:
         if not cands:
             self.stats["empty_frames"] += 1
 
-        dt = None if self._t is None else stamp - self._t
-        if dt is not None and dt < 0.0:
-            if -dt <= self.cfg.stale_tolerance_s:
+        verdict = self._guard_stamp(stamp)
+        if verdict in ("stale", "outlier"):
+            if verdict == "stale":
                 self.stats["stale_frames"] += 1
-                return self._estimate(self._t, self._measured)
-            self.reset(f"time jumped back by {-dt:.3f} s (bag loop?)")
+            else:
+                self.stats["stamp_outliers"] += 1
+                self._warn(f"frame stamped {stamp:.3f} s dropped: {stamp - self._t:+.3f} s "
+                           "from the stream (a lone outlier stamp)")
+            return self._estimate(self._t, self._measured)
+        dt = None if self._t is None else stamp - self._t
+        if verdict == "jump":
+            self.stats["stamp_jumps"] += 1
+            self.reset(f"time jumped {'back' if dt < 0 else 'forward'} by {abs(dt):.3f} s "
+                       f"for {self._stamps.confirm} frames (bag loop?)")
             dt = None
         if dt is not None and dt > self.cfg.lost_timeout:
             self.stats["gaps"] += 1
@@ -773,8 +810,9 @@ class DiverTracker:
         out = []
         for c in candidates or ():
             try:
-                ok = (math.isfinite(float(c.x)) and math.isfinite(float(c.y))
-                      and math.isfinite(float(c.score)))
+                x, y = float(c.x), float(c.y)
+                ok = (math.isfinite(x) and math.isfinite(y) and math.isfinite(float(c.score))
+                      and self._in_image(x, y))
             except (TypeError, ValueError, AttributeError):
                 ok = False
             if ok:
@@ -782,6 +820,16 @@ class DiverTracker:
             else:
                 self.stats["invalid_candidates"] += 1
         return out
+
+    def _in_image(self, x: float, y: float) -> bool:
+        """Inside the image, with a margin of one image size (or within +-MAX_COORD_PX
+        before the size is known): a centre further out is garbage, and under a huge mean
+        the filter's sigma-point spread vanishes (a singular covariance)."""
+        size = self.model.image_size
+        if size is None:
+            return abs(x) <= MAX_COORD_PX and abs(y) <= MAX_COORD_PX
+        w, h = size
+        return -w <= x <= 2.0 * w and -h <= y <= 2.0 * h
 
     def _start(self, cands: list[Candidate], stamp: float) -> None:
         """New tentative track at the highest-score candidate (the paper's initial guess)."""
@@ -836,6 +884,7 @@ class DiverTracker:
             self._check(tr)
             return True
         except (np.linalg.LinAlgError, ValueError, FilterFailure) as exc:
+            self.stats["filter_failures"] += 1
             self.reset(f"numerical failure in the UKF ({type(exc).__name__}: {exc})")
             return False
 

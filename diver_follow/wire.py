@@ -25,9 +25,13 @@ noted):
 
 ``diver/track`` is a ``diagnostic_msgs/DiagnosticArray`` with the spectra's header and one
 ``DiagnosticStatus`` named ``diver_track`` whose ``message`` is the track state
-(searching | tracking | lost) and whose key/values are numbers: x, y, cov_xx, cov_xy,
-cov_yy, vx, vy, confidence, kick_hz, direction, coasting (0/1), time_since_update,
-image_w, image_h, range_proxy. Any user can ``echo`` it; the servo reads it.
+(searching | tracking | coasting | lost; "coasting": a confirmed track whose last
+measurement is older than the tracker's ``predict_timeout``, which the servo treats as
+lost; messages of the older three-state layout decode unchanged, and their staleness
+still shows in ``coasting`` and ``time_since_update``) and whose key/values are numbers:
+x, y, cov_xx, cov_xy, cov_yy, vx, vy, confidence, kick_hz, direction, coasting (0/1),
+time_since_update, image_w, image_h, range_proxy. Any user can ``echo`` it; the servo
+reads it.
 """
 
 from __future__ import annotations
@@ -233,6 +237,38 @@ def _check_fields(msg) -> tuple[int, np.dtype]:
     return n_bins, dt
 
 
+# a point's centre may sit this far (px) outside the image (rounding); its trajectory's
+# start/end may reach one image size beyond the borders
+_EDGE_TOL_PX = 1.0
+
+
+def _check_geometry(mat: np.ndarray, w: float, h: float) -> None:
+    """WireError unless every point's centre (x, y) lies in the w x h image, its start/end
+    within one image size of it and (vx, vy) is at most a unit vector: numbers a detector
+    can produce. Garbage coordinates would reach the tracker's filter (a sigma-point
+    spread lost under a huge mean is a singular covariance)."""
+    c = _COL
+    x, y = mat[:, c["x"]], mat[:, c["y"]]
+    bad = np.flatnonzero((x < -_EDGE_TOL_PX) | (x > w + _EDGE_TOL_PX)
+                         | (y < -_EDGE_TOL_PX) | (y > h + _EDGE_TOL_PX))
+    if bad.size:
+        i = int(bad[0])
+        raise WireError(f"values: point {i} at ({float(x[i]):.4g}, {float(y[i]):.4g}) px lies "
+                        f"outside the {w:g}x{h:g} image ({bad.size} such points)")
+    for name in ("start_x", "end_x"):
+        px, py = mat[:, c[name]], mat[:, c[name] + 1]
+        far = (np.abs(px - 0.5 * w) > 1.5 * w) | (np.abs(py - 0.5 * h) > 1.5 * h)
+        if far.any():
+            i = int(np.flatnonzero(far)[0])
+            raise WireError(f"values: point {i}'s {name[:-2]} ({float(px[i]):.4g}, "
+                            f"{float(py[i]):.4g}) px is far outside the {w:g}x{h:g} image")
+    v2 = (mat[:, c["vx"]].astype(np.float64) ** 2 + mat[:, c["vy"]].astype(np.float64) ** 2)
+    if np.any(v2 > 1.0 + 1e-3):
+        i = int(np.argmax(v2))
+        raise WireError(f"values: point {i}'s (vx, vy) has length {math.sqrt(v2[i]):.4g}, "
+                        "more than a unit vector")
+
+
 def decode_spectra(msg) -> DecodedSpectra:
     n_bins, dt = _check_fields(msg)
     if msg.is_bigendian:
@@ -255,6 +291,7 @@ def decode_spectra(msg) -> DecodedSpectra:
         w, h = float(mat[0, c["image_w"]]), float(mat[0, c["image_h"]])
         if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
             raise WireError(f"values: image size {w:g}x{h:g} is not a plausible image")
+        _check_geometry(mat, w, h)
         f0, step = float(mat[0, c["freq0"]]), float(mat[0, c["freq_step"]])
         rate = float(mat[0, c["frame_rate"]])
         size = (int(w), int(h))
@@ -283,7 +320,7 @@ def decode_spectra(msg) -> DecodedSpectra:
 TRACK_KEYS = ("x", "y", "cov_xx", "cov_xy", "cov_yy", "vx", "vy", "confidence", "kick_hz",
               "direction", "coasting", "time_since_update", "image_w", "image_h",
               "range_proxy")
-TRACK_STATES = ("searching", "tracking", "lost")
+TRACK_STATES = ("searching", "tracking", "coasting", "lost")
 
 
 @dataclass(frozen=True)
@@ -313,8 +350,8 @@ def encode_track(values: dict, state: str, header, hardware_id: str = "camera"):
 
     if state not in TRACK_STATES:
         raise WireError(f"state: {state!r} is not one of {TRACK_STATES}")
-    level = {"tracking": DiagnosticStatus.OK, "lost": DiagnosticStatus.WARN,
-             "searching": DiagnosticStatus.OK}[state]
+    level = {"tracking": DiagnosticStatus.OK, "coasting": DiagnosticStatus.WARN,
+             "lost": DiagnosticStatus.WARN, "searching": DiagnosticStatus.OK}[state]
     st = DiagnosticStatus(level=level, name="diver_track", message=state,
                           hardware_id=hardware_id)
     st.values = [KeyValue(key=k, value=_num(values.get(k, math.nan))) for k in TRACK_KEYS]

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from diver_follow.control import (MODES, PID, SERVO_PARAMS, Command, Estimate, PIDGains,
-                                  ServoConfig, ServoController, default_config)
+                                  ServoConfig, ServoController, ServoLoop, default_config)
+from diver_follow.stamps import JUMP_CONFIRM
 from diver_follow.params import ParamError, build_config
 
 W, H = 768, 576
@@ -704,3 +705,101 @@ def test_closed_loop_fails_with_wrong_sign():
     # The check can fail: with yaw_sign flipped the diver leaves the image.
     t, ex, _ = closed_loop(default_config(yaw_sign=-1), T=6.0)
     assert np.max(np.abs(ex)) > 1.0
+
+
+# ======================================================================================
+# The servo on the shared stamp clock (ServoLoop): issue 15.1/15.2, issue 17.2/17.6
+# ======================================================================================
+
+
+def run_loop(loop, stamps_arrivals, tick=20.0, x=0.7 * W, **kw):
+    """Feed (stamp, arrival) estimates in arrival order with timer ticks at ``tick`` Hz in
+    between (local clock = arrival time base); returns [(kind, stamp, command)]."""
+    out = []
+    t = stamps_arrivals[0][1]
+    for stamp, arrival in stamps_arrivals:
+        while t < arrival:
+            c = loop.on_tick(t)
+            if c is not None:
+                out.append(("tick", None, c))
+            t += 1.0 / tick
+        out.append(("est", stamp, loop.on_estimate(est(stamp, x=x, **kw), arrival)))
+    return out
+
+
+def jittered(n=150, fps=10.0, t0=1000.0, clock0=5.0, seed=1):
+    """In-order stamps at ``fps`` whose delay varies 10-180 ms (late but in order)."""
+    rng = np.random.default_rng(seed)
+    out, last = [], -math.inf
+    for k in range(n):
+        stamp = t0 + k / fps
+        arrival = max(clock0 + k / fps + rng.uniform(0.01, 0.18), last + 1e-3)
+        out.append((stamp, arrival))
+        last = arrival
+    return out
+
+
+def test_late_but_in_order_estimates_never_zero_the_command():
+    """Issue 15.1: stamps arriving a little late must not look like time going backwards
+    (the servo once stepped at "last stamp + time since arrival" and reset on every late
+    estimate): no clock reset, every command after acquisition is active and non-zero."""
+    loop = ServoLoop(default_config(enabled_at_start=True))
+    run = run_loop(loop, jittered())
+    cmds = [c for _, _, c in run if c is not None]
+    assert loop.ctl.clock_resets == 0
+    assert all(c.mode == "active" for c in cmds), {c.mode for c in cmds}
+    assert sum(c.yaw == 0.0 for c in cmds[5:]) == 0
+    assert loop.counts()["commands_zeroed_while_tracking"] == 0
+
+
+def test_coasting_counts_as_lost_and_a_stale_measurement_is_stale():
+    """Issue 15.2: the rule lives in the core: a "coasting" state is lost; a "tracking"
+    estimate whose last measurement is older than stale_timeout is stale; a coasting
+    estimate within it holds the command (no PID step on a predicted position)."""
+    s = servo(yaw_rate_limit=0.0)
+    for k in range(10):
+        c = s.update(0.1 * k, est(0.1 * k, x=0.7 * W))
+    held = c.yaw
+    assert c.mode == "active" and held != 0.0
+    c = s.update(1.0, est(1.0, x=0.2 * W, coasting=True, time_since_update=0.1))
+    assert c.mode == "active" and c.yaw == held           # held, not stepped
+    c = s.update(1.5, est(1.5, x=0.2 * W, coasting=True, time_since_update=1.41))
+    assert c.mode == "ramping_down" and abs(c.yaw) < abs(held)
+    run, _ = feed(s, 1.6, 4.0, coasting=True, time_since_update=1.41)
+    assert run[-1][1].mode == "stale" and run[-1][1].yaw == 0.0
+    s = servo(yaw_rate_limit=0.0)
+    feed(s, 0.0, 1.0, x=0.7 * W)
+    run, _ = feed(s, 1.0, 3.5, x=0.7 * W, state="coasting")
+    assert run[-1][1].mode == "lost" and run[-1][1].yaw == 0.0
+
+
+@pytest.mark.parametrize("proxy", [0.0, -0.2, -INF, INF, math.nan])
+def test_non_physical_range_proxy_commands_no_surge(proxy):
+    """Issue 17.6: range_proxy <= 0 (or non-finite) is never a reason to thrust forward."""
+    s = servo(surge_rate_limit=0.0)
+    run, _ = feed(s, 0.0, 3.0, range_proxy=proxy)
+    assert all(c.surge == 0.0 for _, c in run)
+
+
+@pytest.mark.parametrize("offset", [1e8, -1e8, -30.0, 11.0])
+def test_a_lone_outlier_stamp_is_dropped_by_the_servo(offset):
+    """Issue 17.2: one track message stamped far off neither resets nor stops the servo."""
+    loop = ServoLoop(default_config(enabled_at_start=True, yaw_rate_limit=0.0))
+    seq = [(1000.0 + 0.1 * k, 5.0 + 0.1 * k + 0.02) for k in range(40)]
+    run = run_loop(loop, seq[:20])
+    assert loop.on_estimate(est(1001.95 + offset, x=0.7 * W), 7.0) is None
+    run += run_loop(loop, seq[20:])
+    assert loop.ctl.clock_resets == 0 and loop.counts()["stamp_outliers"] == 1
+    assert all(c.mode == "active" for _, _, c in run if c is not None)
+
+
+def test_a_sustained_jump_resets_the_servo_once():
+    loop = ServoLoop(default_config(enabled_at_start=True))
+    first = [(1000.0 + 0.1 * k, 5.0 + 0.1 * k) for k in range(20)]
+    loop_back = [(10.0 + 0.1 * k, 7.0 + 0.1 * k) for k in range(20)]
+    run_loop(loop, first)
+    out = run_loop(loop, loop_back)
+    est_out = [c for kind, _, c in out if kind == "est"]
+    assert est_out[:JUMP_CONFIRM - 1] == [None] * (JUMP_CONFIRM - 1)
+    assert all(c is not None and c.mode == "active" for c in est_out[JUMP_CONFIRM:])
+    assert loop.counts()["stamp_jumps"] == 1 and loop.ctl.clock_resets == 0

@@ -209,7 +209,8 @@ def test_bag_loop_stamps_jump_back_reset_cleanly(ros_context, executor, spin):
     assert min(second) >= t0 + window - 2 / FPS, "the detector re-bootstrapped its window"
     assert trk.tracker.stats["resets"] >= 1, "the tracker reset"
     assert "back" in trk.tracker.last_reset_reason
-    assert srv.ctl.clock_resets > resets_before, "the servo reset its clock"
+    assert srv.loop.counts()["stamp_jumps"] >= 1, "the servo saw the jump and reset"
+    assert srv.ctl.clock_resets == resets_before, "its controller never saw time run back"
     assert not errors, errors
     assert det._worker.is_alive()
     for c in cmds:

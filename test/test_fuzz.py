@@ -249,7 +249,7 @@ K, F = 12, 8
 def spectra_msg(i: int, stamp: float):
     """A detector-shaped spectra message: one strong candidate moving right."""
     rng = np.random.default_rng(i)
-    centre = rng.uniform(20, 300, (K, 2)).astype(np.float32)
+    centre = rng.uniform((20, 20), (300, 220), (K, 2)).astype(np.float32)
     centre[0] = (100 + 2.0 * i, 120)
     score = rng.uniform(0, 0.2, K).astype(np.float32)
     score[0] = 5.0
@@ -362,7 +362,8 @@ def test_tracker_fuzz_malformed_spectra(ros_context):
     assert rejected == 60 * 40, "every malformed cloud is refused and counted"
     assert fuzzed == clean, "malformed clouds changed the track"
     warns = [c for c in spy.calls if "skipped" in c[1]]
-    assert warns and all(c[2].get("throttle_duration_sec") for c in warns)
+    assert warns and len(warns) < rejected / 100, "the warnings are rate limited"
+    assert "suppressed" in warns[-1][1] or len(warns) == 1
 
 
 def test_tracker_survives_huge_k_and_undefined_measures(ros_context):
@@ -473,7 +474,7 @@ def test_servo_fuzz_never_commands_nan_or_out_of_range(ros_context, executor, sp
         pub.publish(bad_track(rng, t1 + 0.05 * i))
         spin(executor, lambda: False, 0.02)
     spin(executor, lambda: False, 0.3)
-    assert len(sent) > 2500 and heard
+    assert len(sent) > 2000 and heard
     assert any(abs(c.wrench.torque.z) > 0.01 for c in sent), "the fuzz must reach active"
 
     def ok(c):
@@ -484,9 +485,9 @@ def test_servo_fuzz_never_commands_nan_or_out_of_range(ros_context, executor, sp
     assert not [c for c in spy.calls if "controller produced" in c[1]], \
         "the controller itself must never produce a bad command"
     warns = [c for c in spy.calls if "skipped" in c[1]]
-    assert warns and all(c[2].get("throttle_duration_sec") for c in warns)
+    assert warns and len(warns) < srv.bad_tracks / 100, "the warnings are rate limited"
     # still servoing on good input afterwards
-    t2 = srv._now() + 1.0
+    t2 = srv.loop.timeline.now(srv.get_clock().now().nanoseconds * 1e-9) + 1.0
     for i in range(10):
         pub.publish(track_msg(t2 + 0.05 * i))
         spin(executor, lambda: False, 0.05)

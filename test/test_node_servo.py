@@ -118,3 +118,42 @@ def test_malformed_track_is_skipped(ros_context, executor, spin):
     h.pub.publish(msg)
     assert spin(executor, lambda: h.servo.bad_tracks >= 2, 3)
     assert all(math.isfinite(c.wrench.torque.z) for c in h.cmds)
+
+
+def test_late_but_in_order_tracks_keep_the_servo_active(ros_context, monkeypatch):
+    """Issue 15.1 on the real node: estimates 100 ms apart in stamp, arriving 10-180 ms
+    late (in order), with the timer ticking in between. The node's clock is driven by
+    the test, so the sequence is exact. No clock reset, no command that is not active
+    after the first one, and the diagnostics say so."""
+    import numpy as np
+
+    import diver_follow.nodes.servo as servo_mod
+
+    clock = [50.0]
+    monkeypatch.setattr(servo_mod, "now_sec", lambda node: clock[0])
+    node = ServoNode(context=ros_context, parameter_overrides=[
+        Parameter("enabled_at_start", value=True)])
+    try:
+        rng = np.random.default_rng(1)
+        modes, t, last = [], clock[0], clock[0]
+        for k in range(120):
+            arrival = max(50.0 + 0.1 * k + rng.uniform(0.01, 0.18), last + 1e-3)
+            while t < arrival:
+                clock[0] = t
+                node._on_timer()
+                modes.append(node.last_command.mode if node.last_command else None)
+                t += 0.05
+            clock[0] = last = arrival
+            node._on_track(track_msg(1000.0 + 0.1 * k))
+            modes.append(node.last_command.mode)
+        after = modes[modes.index("active"):]
+        assert node.ctl.clock_resets == 0
+        assert after.count("active") == len(after), {m: after.count(m) for m in set(after)}
+        vals = {}
+        diag = []
+        node.diag_pub.publish = diag.append
+        node._publish_diagnostics()
+        vals = {kv.key: kv.value for kv in diag[0].status[0].values}
+        assert vals["commands_zeroed_while_tracking"] == "0"
+    finally:
+        node.destroy_node()

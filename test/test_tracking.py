@@ -16,11 +16,13 @@ import pytest
 from scipy.stats import chi2
 
 from diver_follow.params import ParamError, build_config
+from diver_follow.stamps import JUMP_CONFIRM
 from diver_follow.tracking import (
     TRACKER_PARAMS,
     Candidate,
     DiverMotionModel,
     DiverTracker,
+    reported_state,
     Signature,
     TrackerConfig,
     bhattacharyya,
@@ -586,13 +588,17 @@ def test_dt_zero_updates_without_predicting():
     assert e.state == "tracking" and np.all(np.isfinite(e.cov))
 
 
-def test_dt_negative_resets_the_track_and_says_why():
+def test_sustained_jump_back_resets_the_track_and_says_why():
     tr = DiverTracker(cfg_with(), SIZE)
     t = acquire(tr, t0=100.0)
-    e = tr.step(3.0, [Candidate(50.0, 60.0, 1.0)])  # bag loop
+    for k in range(JUMP_CONFIRM - 1):  # the first frames of a bag loop: outliers so far
+        e = tr.step(3.0 + k * DT, [Candidate(50.0, 60.0, 1.0)])
+        assert e.state == "tracking" and tr.stats["resets"] == 0
+    e = tr.step(3.0 + (JUMP_CONFIRM - 1) * DT, [Candidate(50.0, 60.0, 1.0)])
     assert tr.stats["resets"] == 1 and "back" in tr.last_reset_reason
+    assert tr.stats["stamp_jumps"] == 1 and tr.stats["stamp_outliers"] == JUMP_CONFIRM - 1
     assert any("bag loop" in w for w in tr.warnings)
-    assert e.state == "searching" and tr.time == 3.0
+    assert e.state == "searching" and tr.time == pytest.approx(3.0 + (JUMP_CONFIRM - 1) * DT)
     assert abs(tr._track.ukf.x[0] - 50.0) < 1e-9  # the frame starts the new track
     # with a tolerance a slightly older frame is ignored instead
     tr2 = DiverTracker(cfg_with(stale_tolerance_s=0.05), SIZE)
@@ -600,6 +606,40 @@ def test_dt_negative_resets_the_track_and_says_why():
     e = tr2.step(t - 0.03, [Candidate(0.0, 0.0, 1.0)])
     assert tr2.stats["stale_frames"] == 1 and tr2.stats["resets"] == 0
     assert e.state == "tracking" and tr2.time == pytest.approx(t)
+
+
+@pytest.mark.parametrize("offset", [1e8, 30.0, -1e8, -50.0, -1.0])
+def test_a_lone_outlier_stamp_is_dropped_and_counted(offset):
+    """Issue 17.2: one frame stamped far in the future or the past keeps the track."""
+    tr = DiverTracker(cfg_with(), SIZE)
+    rng = np.random.default_rng(3)
+    t = 0.0
+    for k in range(30):
+        t = 100.0 + k * DT
+        tr.step(t, [cand((100 + 4.0 * k, 240.0), (40.0, 0.0), rng=rng, noise=1.0)])
+    assert tr.state == "tracking"
+    e = tr.step(t + offset, [cand((500.0, 100.0), rng=rng, noise=1.0)])
+    assert e.state == "tracking" and tr.stats["stamp_outliers"] == 1
+    assert tr.time == pytest.approx(t)
+    for k in range(30, 40):
+        t = 100.0 + k * DT
+        e = tr.step(t, [cand((100 + 4.0 * k, 240.0), (40.0, 0.0), rng=rng, noise=1.0)])
+        assert e.state == "tracking" and not e.coasting
+    assert tr.stats["resets"] == 0 and tr.stats["stamp_jumps"] == 0
+
+
+def test_reported_state_is_coasting_past_predict_timeout():
+    """Issue 15.2: the published state is the truth: an unmeasured track past
+    predict_timeout is "coasting", not "tracking"."""
+    cfg = cfg_with()
+    tr = DiverTracker(cfg, SIZE)
+    t = acquire(tr)
+    e = tr.step(t + 0.1, [])
+    assert e.coasting and reported_state(e, cfg.predict_timeout) == "tracking"
+    e = tr.predict_to(t + cfg.predict_timeout + 0.2)
+    assert e.state == "tracking" and reported_state(e, cfg.predict_timeout) == "coasting"
+    e = tr.predict_to(t + cfg.lost_timeout + 0.2)
+    assert reported_state(e, cfg.predict_timeout) == "lost"
 
 
 def test_long_gap_is_a_gap_not_a_long_drift():
@@ -820,3 +860,70 @@ def test_position_state_is_not_worse_than_velocity_state():
                               for kind in ("cv", "turn", "away") for s in range(4)])
     assert res["position"] <= res["velocity"]
     assert res["velocity"] < MEAS_RMSE  # the option works, it is just not better
+
+
+def _garbage_cloud(rng, stamp):
+    """A decodable diver/spectra cloud of 1-3 points whose finite numbers are garbage:
+    centres far outside the 320x240 image (up to 1e38 px, randomly scaled, so that
+    successive ones can fall in a tentative track's widening gate), as a QA flood sends."""
+    from types import SimpleNamespace
+
+    from diver_follow import wire
+    from diver_follow.nodes.common import header_at
+
+    huge = [1e38, -1e38, 1e30, 1e15, -1e9, 5e6, 2e4, -700.0, 1e10, 1e20]
+    k, f = int(rng.integers(1, 4)), 5
+    centre = np.column_stack([rng.uniform(0, 300, k), rng.uniform(0, 240, k)])
+    for i in range(k):
+        if rng.random() < 0.6:
+            centre[i, 0] = rng.choice(huge) * rng.uniform(0.5, 1.5)
+        if rng.random() < 0.3:
+            centre[i, 1] = rng.choice(huge) * rng.uniform(0.5, 1.5)
+    res = SimpleNamespace(
+        freqs=np.linspace(0.5, 4.0, f), direction=np.arange(k), centre=centre,
+        start=centre, end=centre, velocity=np.tile([1.0, 0.0], (k, 1)),
+        score=rng.uniform(0.1, 5.0, k), candidates=np.arange(k),
+        band_energy=np.full(k, 2.0), ratio=np.ones(k), similarity=np.full(k, 0.8),
+        kick_hz=np.full(k, 1.5), frame_rate=10.0, image_size=(320, 240),
+        amplitude=rng.uniform(0, 1, (k, f)))
+    return wire.encode_spectra(res, header_at(stamp, "cam"))
+
+
+def test_garbage_flood_never_reaches_the_filter():
+    """Issue 17.5: a flood of decodable clouds with absurd coordinates. Accepted, they
+    reach the UKF: a tentative track follows garbage, its velocity spread and so its
+    covariance explode, and an update loses positive definiteness (a "numerical failure"
+    reset). The wire gate refuses them with a reason and the filter never fails."""
+    pytest.importorskip("sensor_msgs.msg")
+    from diver_follow import wire
+    from diver_follow.pipeline import candidates_from_spectra
+
+    rng = np.random.default_rng(0)
+    failures = refused = 0
+    for run in range(40):
+        tr = DiverTracker(cfg_with(), (320, 240))
+        for i in range(60):
+            msg = _garbage_cloud(rng, 100.0 + 0.1 * i)
+            try:
+                spectra = wire.decode_spectra(msg)
+            except wire.WireError as exc:
+                assert "outside the 320x240 image" in str(exc)
+                refused += 1
+                continue
+            with np.errstate(all="ignore"):
+                tr.step(spectra.stamp, candidates_from_spectra(spectra), spectra.image_size)
+        failures += sum("numerical failure" in w for w in tr.warnings)
+    assert refused > 0
+    assert failures == 0
+
+
+def test_candidates_outside_the_image_never_reach_the_filter():
+    """The core gate, for callers without the wire (the offline pipeline)."""
+    tr = DiverTracker(cfg_with(), SIZE)
+    t = acquire(tr)
+    bad = [Candidate(3e38, 240.0, 9.0), Candidate(320.0, -1e15, 9.0),
+           Candidate(1e7, 1e7, 9.0)]
+    for k in range(1, 20):
+        e = tr.step(t + k * DT, bad + [Candidate(320.0, 240.0, 1.0)])
+        assert e.state == "tracking" and abs(e.x - 320.0) < 30.0
+    assert tr.stats["invalid_candidates"] == 3 * 19 and tr.stats["resets"] == 0

@@ -13,14 +13,18 @@ from diver_follow.nodes.common import header_at
 pytest.importorskip("sensor_msgs.msg")
 
 
+def _unit(v):
+    return v / np.maximum(np.hypot(v[:, :1], v[:, 1:]), 1e-9)
+
+
 def fake_result(k=5, f=7, cands=(3, 1)):
     rng = np.random.default_rng(3)
     return SimpleNamespace(
         stamp=12.5, image_size=(768, 576),
         freqs=(0.6667 * np.arange(1, f + 1)).astype(np.float32),
-        start=rng.random((k, 2)) * 700, end=rng.random((k, 2)) * 700,
-        centre=rng.random((k, 2)) * 700, direction=np.arange(k, dtype=np.int32) % 17,
-        velocity=rng.standard_normal((k, 2)), amplitude=rng.random((k, f)),
+        start=rng.random((k, 2)) * (768, 576), end=rng.random((k, 2)) * (768, 576),
+        centre=rng.random((k, 2)) * (768, 576), direction=np.arange(k, dtype=np.int32) % 17,
+        velocity=_unit(rng.standard_normal((k, 2))), amplitude=rng.random((k, f)),
         band_energy=rng.random(k), ratio=rng.random(k), similarity=rng.random(k),
         kick_hz=rng.random(k) + 1, score=rng.random(k), candidates=np.array(cands),
         frame_rate=10.0, status="ok")
@@ -157,3 +161,30 @@ def test_spectra_non_finite_value_is_refused_naming_the_field(column):
     rec["similarity"][1] = np.nan
     msg2.data = rec.tobytes()
     assert np.isnan(wire.decode_spectra(msg2).similarity[1])
+
+
+@pytest.mark.parametrize("column,value,what", [
+    ("x", 3e38, "outside the 768x576 image"), ("y", -40.0, "outside the 768x576 image"),
+    ("x", 769.5, "outside"), ("start_x", 1e9, "far outside"), ("end_y", -2e3, "far outside"),
+    ("vx", 30.0, "more than a unit vector")])
+def test_spectra_points_outside_the_image_are_refused_with_a_reason(column, value, what):
+    """Issue 17.5: absurd coordinates never reach the tracker."""
+    msg = wire.encode_spectra(fake_result(), header_at(1.0, "camera"))
+    rec = np.frombuffer(bytes(msg.data), wire._dtype(7)).copy()
+    rec[column][2] = value
+    msg.data = rec.tobytes()
+    with pytest.raises(wire.WireError, match=what):
+        wire.decode_spectra(msg)
+    # on the border is still inside
+    rec[column][2] = {"x": 768.0, "y": 0.0}.get(column, 0.0)
+    msg.data = rec.tobytes()
+    wire.decode_spectra(msg)
+
+
+def test_track_coasting_state_round_trips_and_three_state_messages_still_decode():
+    """Issue 15.2: "coasting" is a state on the wire; old messages decode unchanged."""
+    vals = {"x": 1.0, "y": 2.0, "coasting": True, "time_since_update": 1.4}
+    t = wire.decode_track(wire.encode_track(vals, "coasting", header_at(3.0, "cam")))
+    assert t.state == "coasting" and t.coasting and t.time_since_update == 1.4
+    t = wire.decode_track(wire.encode_track(vals, "tracking", header_at(3.0, "cam")))
+    assert t.state == "tracking" and t.coasting and t.time_since_update == 1.4

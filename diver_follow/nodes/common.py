@@ -27,6 +27,22 @@ def now_sec(node) -> float:
     return t * 1e-9
 
 
+def log_emitter(node):
+    """``emit(level, text)`` on the node's logger, for ``loglimit.LogLimiter``. One call
+    site per severity: rclpy refuses a call site whose severity changes between calls."""
+    def emit(level: str, text: str) -> None:
+        log = node.get_logger()
+        if level == "error":
+            log.error(text)
+        elif level == "warning":
+            log.warning(text)
+        elif level == "debug":
+            log.debug(text)
+        else:
+            log.info(text)
+    return emit
+
+
 def header_at(stamp_sec: float, frame_id: str):
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header

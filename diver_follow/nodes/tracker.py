@@ -10,15 +10,20 @@ Subscribes ``diver/spectra``. Each spectra message is one predict + update of th
                        confidence, ... (layout in ``diver_follow.wire``); always published
 
 A timer at ``publish_rate`` keeps the estimate and its state coming when spectra stop:
-it runs predict-only steps, so silence turns the state to lost and then searching within
-the configured timeouts. The timer works in the spectra's stamp timeline (the last stamp
-plus the clock time elapsed since it arrived), so it agrees with bag stamps whether or not
-``use_sim_time`` is set.
+it runs predict-only steps, so silence turns the state to coasting, lost and then
+searching within the configured timeouts (the state on ``diver/track`` is
+``tracking.reported_state``). The timer works in the spectra's stamp timeline through
+``stamps.StampClock`` (the clock model the servo uses too: the node's clock plus the
+offset of the least-delayed recent spectra, never decreasing), so it agrees with bag
+stamps whether or not ``use_sim_time`` is set. Stamp outliers are dropped by the core
+(``stamps.StampGuard``); repeated log lines are rate limited with a count of what was
+held back, numerical warnings go to the log.
 """
 
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -27,12 +32,15 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
 from diver_follow import wire
-from diver_follow.nodes.common import (STREAM_QOS, diagnostic, header_at, now_sec,
-                                       replace_timer, run_node)
 from diver_follow.config_tables import TRACKER_NODE_PARAMS, TrackerNodeConfig
-from diver_follow.params import ParamBinding
-from diver_follow.tracking import TRACKER_PARAMS, DiverTracker, TrackerConfig
+from diver_follow.loglimit import LogLimiter
+from diver_follow.nodes.common import (STREAM_QOS, diagnostic, header_at, log_emitter,
+                                       now_sec, replace_timer, run_node)
+from diver_follow.params import ParamBinding, warn_unknown_parameters
 from diver_follow.pipeline import candidates_from_spectra, range_proxy_near
+from diver_follow.stamps import StampClock
+from diver_follow.tracking import (TRACKER_PARAMS, DiverTracker, TrackerConfig,
+                                   reported_state)
 
 
 class TrackerNode(Node):
@@ -42,7 +50,10 @@ class TrackerNode(Node):
                                         self._on_node_params)
         self.core_params = ParamBinding(self, TRACKER_PARAMS, TrackerConfig,
                                         lambda cfg, _: self.tracker.set_config(cfg))
+        warn_unknown_parameters(self, [TRACKER_NODE_PARAMS, TRACKER_PARAMS])
         self.tracker = DiverTracker(self.core_params.config)
+        self.log = LogLimiter(log_emitter(self))
+        self.clock = StampClock()
         self.sub = self.create_subscription(PointCloud2, "diver/spectra", self._on_spectra,
                                             STREAM_QOS)
         self.pos_pub = self.create_publisher(PointStamped, "diver/position", STREAM_QOS)
@@ -53,8 +64,7 @@ class TrackerNode(Node):
         self._frame_id = self.node_params.config.frame_id
         self._image_size = (math.nan, math.nan)
         self._range_proxy = math.nan
-        self._last_stamp: float | None = None
-        self._last_arrival = 0.0
+        self._last_arrival: float | None = None
         self._interval: float | None = None  # smoothed spectra arrival interval (s)
         self.spectra_in = 0
         self.bad_spectra = 0
@@ -62,6 +72,7 @@ class TrackerNode(Node):
                                        self._on_timer)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.last = None
+        self.last_state = None
         self.get_logger().info(f"tracker ready: {self.sub.topic_name} -> "
                                f"{self.pos_pub.topic_name}, {self.track_pub.topic_name}")
 
@@ -74,41 +85,57 @@ class TrackerNode(Node):
             spectra = wire.decode_spectra(msg)
         except wire.WireError as exc:
             self.bad_spectra += 1
-            self.get_logger().warning(f"spectra message skipped: {exc}",
-                                      throttle_duration_sec=2.0)
+            self.log.log("warning", "bad spectra", f"spectra message skipped: {exc}")
             return
         self.spectra_in += 1
         self._frame_id = msg.header.frame_id or self._frame_id
         self._image_size = spectra.image_size
         cands = candidates_from_spectra(spectra)
-        est = self.tracker.step(spectra.stamp, cands, spectra.image_size)
-        self._range_proxy = range_proxy_near(spectra, est, self._range_proxy)
+        jumps = self.tracker.stats["stamp_jumps"]
+        outliers = self.tracker.stats["stamp_outliers"] + self.tracker.stats["stale_frames"]
+        with self.log.warnings_to_log("tracker"):
+            est = self.tracker.step(spectra.stamp, cands, spectra.image_size)
+            if self.tracker.stats["stamp_outliers"] + self.tracker.stats["stale_frames"] \
+                    > outliers:
+                self._flush_warnings()
+                return  # dropped by the stamp rule: nothing new to publish
+            self._range_proxy = range_proxy_near(spectra, est, self._range_proxy)
         arrival = now_sec(self)
-        if self._last_stamp is not None and arrival > self._last_arrival:
+        if self.tracker.stats["stamp_jumps"] > jumps:
+            self.clock.reset()
+            self._interval = None
+        if self._last_arrival is not None and arrival > self._last_arrival:
             gap = arrival - self._last_arrival
             self._interval = gap if self._interval is None else 0.9 * self._interval + 0.1 * gap
-        self._last_stamp = spectra.stamp
+        self.clock.observe(spectra.stamp, arrival)
         self._last_arrival = arrival
         self._publish(est, msg.header)
 
     def _on_timer(self):
-        if self._last_stamp is None:
+        if self._last_arrival is None:
             return
         period = 1.0 / self.node_params.config.publish_rate
-        elapsed = now_sec(self) - self._last_arrival
+        clock = now_sec(self)
+        elapsed = clock - self._last_arrival
         expected = max(1.5 * period, 2.0 * (self._interval or 0.0))
         if elapsed < expected:
             return  # spectra are flowing (each was answered already) or only just late
-        t = self._last_stamp + elapsed
-        est = self.tracker.predict_to(t)
+        t = self.clock.now(clock)
+        with self.log.warnings_to_log("tracker"):
+            est = self.tracker.predict_to(t)
         self._publish(est, header_at(t, self._frame_id))
 
-    def _publish(self, est, header):
+    def _flush_warnings(self):
         for w in self.tracker.drain_warnings():
-            self.get_logger().warning(f"track: {w}")
-        if self.last is not None and est.state != self.last.state:
-            self.get_logger().info(f"track state {self.last.state} -> {est.state}")
+            self.log.log("warning", re.sub(r"[-+0-9.e]+", "#", w)[:48], f"track: {w}")
+
+    def _publish(self, est, header):
+        self._flush_warnings()
+        state = reported_state(est, self.tracker.cfg.predict_timeout)
+        if self.last_state is not None and state != self.last_state:
+            self.log.log("info", "state", f"track state {self.last_state} -> {state}")
         self.last = est
+        self.last_state = state
         values = {
             "x": est.x, "y": est.y, "cov_xx": est.cov[0][0], "cov_xy": est.cov[0][1],
             "cov_yy": est.cov[1][1], "vx": est.velocity[0], "vy": est.velocity[1],
@@ -118,7 +145,7 @@ class TrackerNode(Node):
             "image_w": self._image_size[0], "image_h": self._image_size[1],
             "range_proxy": self._range_proxy,
         }
-        self.track_pub.publish(wire.encode_track(values, est.state, header))
+        self.track_pub.publish(wire.encode_track(values, state, header))
         if est.state != "searching" and math.isfinite(est.x) and math.isfinite(est.y):
             p = PointStamped()
             p.header = header
@@ -135,11 +162,14 @@ class TrackerNode(Node):
             self.pose_pub.publish(pose)
 
     def _publish_diagnostics(self):
+        self.log.flush()
         est = self.last
-        state = est.state if est is not None else "searching"
-        level = DiagnosticStatus.OK if state != "lost" else DiagnosticStatus.WARN
+        state = self.last_state or "searching"
+        level = DiagnosticStatus.OK if state in ("tracking", "searching") \
+            else DiagnosticStatus.WARN
         vals = {"state": state, "spectra_received": self.spectra_in,
-                "spectra_rejected": self.bad_spectra}
+                "spectra_rejected": self.bad_spectra,
+                "log_lines_suppressed": sum(self.log.suppressed.values())}
         vals.update({k: v for k, v in self.tracker.stats.items()})
         if est is not None:
             vals.update({"x": f"{est.x:.1f}", "y": f"{est.y:.1f}",
