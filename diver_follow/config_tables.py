@@ -95,17 +95,58 @@ def render_yaml() -> str:
 
 
 def check_file(path) -> None:
-    from diver_follow.pipeline import load_node_params
+    """Validate a parameter YAML as the nodes would read it; raise ParamError naming the
+    node and key. Refused: a missing, empty or invalid file; a top-level key that names
+    none of our nodes (with the nearest name); a node block without ``ros__parameters``; an
+    unknown key (with the nearest name); a bad value. Node keys may carry a namespace
+    (``/servo``, ``/ns/servo``, as ``ros2 param dump`` writes them) or be ``/**``; the
+    standard rclpy keys (``use_sim_time``, ``start_type_description_service``,
+    ``qos_overrides``) are accepted."""
+    import difflib
+    from pathlib import Path
 
-    for node, tables in node_tables().items():
-        values = load_node_params(path, node)
-        known = {s.name for t, _ in tables for s in t} | {"use_sim_time"}
-        unknown = sorted(set(values) - known)
+    import yaml
+
+    from diver_follow.params import unknown_key_text, unknown_keys
+
+    p = Path(path)
+    if not p.is_file():
+        raise ParamError(f"parameter file {str(p)!r} does not exist")
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise ParamError(f"parameter file {str(p)!r} is not valid YAML: {exc}") from None
+    if doc is None or doc == {}:
+        raise ParamError(f"parameter file {str(p)!r} is empty: expected one block per node "
+                         "(e.g. 'servo:' with 'ros__parameters:' under it)")
+    if not isinstance(doc, dict):
+        raise ParamError(f"parameter file {str(p)!r}: the top level must map node names to "
+                         f"blocks, got a {type(doc).__name__}")
+    tables = node_tables()
+    for key, block in doc.items():
+        key = str(key)
+        node = key if key == "/**" else key.rstrip("/").rsplit("/", 1)[-1]
+        if node != "/**" and node not in tables:
+            near = difflib.get_close_matches(node, list(tables), n=1, cutoff=0.6)
+            raise ParamError(f"{key!r} is not one of our nodes ({', '.join(tables)})"
+                             + (f": did you mean {near[0]!r}?" if near else ""))
+        if not isinstance(block, dict) or "ros__parameters" not in block:
+            raise ParamError(f"{key}: no 'ros__parameters' block under the node name "
+                             "(write 'ros__parameters:' and indent the keys under it)")
+        values = block["ros__parameters"]
+        if values is None:
+            values = {}
+        if not isinstance(values, dict):
+            raise ParamError(f"{key}.ros__parameters must be a mapping of names to values")
+        targets = list(tables) if node == "/**" else [node]
+        known = {s.name for n in targets for t, _ in tables[n] for s in t}
+        unknown = unknown_keys(values, known)
         if unknown:
-            raise ParamError(f"{node}: unknown parameter(s) {', '.join(unknown)}")
-        for specs, cls in tables:
-            names = {s.name for s in specs}
-            try:
-                build_config(cls, specs, {k: v for k, v in values.items() if k in names})
-            except ParamError as exc:
-                raise ParamError(f"{node}.{exc}") from None
+            raise ParamError(f"{node}: " + "; ".join(unknown_key_text(k, n) for k, n in unknown))
+        for n in targets:
+            for specs, cls in tables[n]:
+                names = {s.name for s in specs}
+                try:
+                    build_config(cls, specs, {k: v for k, v in values.items() if k in names})
+                except ParamError as exc:
+                    raise ParamError(f"{n}.{exc}") from None

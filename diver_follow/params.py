@@ -249,6 +249,7 @@ class ParamBinding:
                     raise ParamError(f"{node.get_name()}.{exc} (from the parameter file or "
                                      f"command line)") from None
         self.config = build_config(cls, self.specs, start)
+        _register_coercion(node, self.by_name)
         for spec in self.specs:
             value = getattr(self.config, spec.name, start.get(spec.name, spec.default))
             node.declare_parameter(spec.name, _ros_value(spec, value), descriptor_for(spec),
@@ -292,6 +293,69 @@ class ParamBinding:
         self.node.get_logger().info(
             "parameters updated: " + ", ".join(f"{n}={current[n]!r}" for n in sorted(changed)))
         return SetParametersResult(successful=True)
+
+
+def _register_coercion(node, by_name: dict[str, ParamSpec]) -> None:
+    """One pre-set callback per node (rclpy concatenates the lists every pre-set callback
+    returns, so a second one would duplicate each parameter): an integer set for a double
+    parameter (``ros2 param set /servo yaw_kp 1``) is stored as a double, so the declared
+    type never changes. The tables of every binding on the node share it."""
+    specs = getattr(node, "_diver_follow_specs", None)
+    if specs is None:
+        specs = node._diver_follow_specs = {}
+        if hasattr(node, "add_pre_set_parameters_callback"):
+            node.add_pre_set_parameters_callback(lambda ps: [_coerce(specs, p) for p in ps])
+    specs.update(by_name)
+
+
+def _coerce(specs: dict[str, ParamSpec], p):
+    from rclpy.parameter import Parameter
+
+    spec = specs.get(p.name)
+    if spec is None:
+        return p
+    if spec.kind is float and p.type_ == Parameter.Type.INTEGER:
+        return Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+    if (spec.kind is list and spec.element_kind is float
+            and p.type_ == Parameter.Type.INTEGER_ARRAY):
+        return Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+    return p
+
+
+# Parameters every rclpy node has (``ros2 param dump`` writes them); never "unknown".
+STANDARD_PARAMETERS = ("use_sim_time", "start_type_description_service")
+STANDARD_PREFIXES = ("qos_overrides",)
+
+
+def unknown_keys(keys: Iterable[str], known: Iterable[str]) -> list[tuple[str, str | None]]:
+    """(key, nearest known name or None) for every key that is neither in ``known`` nor a
+    standard rclpy parameter, sorted by key."""
+    import difflib
+
+    known = sorted(set(known))
+    out = []
+    for key in sorted(set(keys)):
+        if key in known or key in STANDARD_PARAMETERS or any(
+                key == p or key.startswith(p + ".") for p in STANDARD_PREFIXES):
+            continue
+        near = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+        out.append((key, near[0] if near else None))
+    return out
+
+
+def unknown_key_text(key: str, near: str | None) -> str:
+    return f"unknown parameter {key!r}" + (f" (did you mean {near!r}?)" if near else "")
+
+
+def warn_unknown_parameters(node, tables: Sequence[Sequence[ParamSpec]]) -> list[str]:
+    """Warn (on the node's logger) about every start-up override (YAML or command line)
+    that names no parameter of ``tables``, with the nearest valid name; returns the lines."""
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    known = [s.name for t in tables for s in t]
+    lines = [unknown_key_text(k, n) + ": ignored" for k, n in unknown_keys(overrides, known)]
+    for line in lines:
+        node.get_logger().warning(line)
+    return lines
 
 
 def yaml_block(node_name: str, specs: Sequence[ParamSpec]) -> str:

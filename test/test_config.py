@@ -46,3 +46,57 @@ def test_check_file_names_node_and_key(tmp_path):
         check_file(bad)
     with pytest.raises(ParamError, match="does not exist"):
         check_file(tmp_path / "missing.yaml")
+
+
+def test_check_file_rejects_a_misspelt_node_an_empty_file_and_a_bare_block(tmp_path):
+    """Issue 15.13: three files `params --check` used to pass."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("detecter:\n  ros__parameters:\n    queue_depth: 2\n")
+    with pytest.raises(ParamError, match="'detecter' is not one of our nodes.*'detector'"):
+        check_file(bad)
+    bad.write_text("")
+    with pytest.raises(ParamError, match="is empty"):
+        check_file(bad)
+    bad.write_text("# only a comment\n")
+    with pytest.raises(ParamError, match="is empty"):
+        check_file(bad)
+    bad.write_text("servo:\n  yaw_kp: 1.0\n")
+    with pytest.raises(ParamError, match="servo: no 'ros__parameters' block"):
+        check_file(bad)
+    bad.write_text("servo:\n  ros__parameters:\n    yaw_kpp: 1.0\n")
+    with pytest.raises(ParamError, match="servo: unknown parameter 'yaw_kpp'.*'yaw_kp'"):
+        check_file(bad)
+
+
+def _dump(node) -> dict:
+    """What `ros2 param dump /<node>` writes: every parameter, dotted names nested."""
+    params: dict = {}
+    for name, p in sorted(node._parameters.items()):
+        d = params
+        *path, leaf = name.split(".")
+        for part in path:
+            d = d.setdefault(part, {})
+        d[leaf] = list(p.value) if isinstance(p.value, (list, tuple)) or (
+            hasattr(p.value, "tolist")) else p.value
+    return {f"/{node.get_name()}": {"ros__parameters": params}}
+
+
+def test_check_file_accepts_an_untouched_param_dump(ros_context, tmp_path):
+    """Issue 15.13: a dump of the running servo and tracker (with use_sim_time,
+    start_type_description_service) passes the check."""
+    import yaml
+
+    from diver_follow.nodes.servo import ServoNode
+    from diver_follow.nodes.tracker import TrackerNode
+
+    for cls in (ServoNode, TrackerNode):
+        node = cls(context=ros_context)
+        try:
+            doc = _dump(node)
+        finally:
+            node.destroy_node()
+        params = next(iter(doc.values()))["ros__parameters"]
+        assert "use_sim_time" in params and "start_type_description_service" in params
+        f = tmp_path / "dump.yaml"
+        f.write_text(yaml.safe_dump(doc))
+        check_file(f)

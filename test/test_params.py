@@ -111,7 +111,7 @@ def test_binding_live_update_and_rejection(ros_context):
         # an integer for a float is fine live too (`ros2 param set servo kp 2`)
         r = node.set_parameters([Parameter("kp", value=2)])[0]
         assert r.successful and b.config.kp == 2.0 and isinstance(b.config.kp, float)
-        assert node.get_parameter("kp").value == 2
+        assert node.get_parameter("kp").value == 2.0
     finally:
         node.destroy_node()
 
@@ -143,3 +143,55 @@ def test_binding_start_up_overrides(ros_context):
             ParamBinding(node, SPECS, Cfg)
     finally:
         node.destroy_node()
+
+
+def test_integer_for_a_double_keeps_the_declared_type(ros_context, executor, spin):
+    """Issue 15.12: `ros2 param set /servo yaw_kp 1` (an INTEGER over the set_parameters
+    service) is stored as the DOUBLE 1.0: describe still says double, a dump writes 1.0."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+    from rclpy.node import Node
+
+    from diver_follow.nodes.servo import ServoNode
+
+    servo = ServoNode(context=ros_context)
+    cli_node = Node("param_cli", context=ros_context)
+    executor.add_node(servo)
+    executor.add_node(cli_node)
+
+    def call(srv_type, name, request):
+        cli = cli_node.create_client(srv_type, f"/servo/{name}")
+        assert spin(executor, cli.service_is_ready, 5)
+        fut = cli.call_async(request)
+        assert spin(executor, fut.done, 5)
+        return fut.result()
+
+    req = SetParameters.Request(parameters=[ParameterMsg(
+        name="yaw_kp", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
+                                            integer_value=1))])
+    assert call(SetParameters, "set_parameters", req).results[0].successful
+    got = call(GetParameters, "get_parameters", GetParameters.Request(names=["yaw_kp"]))
+    assert got.values[0].type == ParameterType.PARAMETER_DOUBLE
+    assert got.values[0].double_value == 1.0
+    desc = call(DescribeParameters, "describe_parameters",
+                DescribeParameters.Request(names=["yaw_kp"]))
+    assert desc.descriptors[0].type == ParameterType.PARAMETER_DOUBLE
+    assert servo.core_params.config.yaw_kp == 1.0
+    assert isinstance(servo.core_params.config.yaw_kp, float)
+    # a string is still refused with the reason, and the type stays double
+    req.parameters[0].value = ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                             string_value="fast")
+    r = call(SetParameters, "set_parameters", req).results[0]
+    assert not r.successful and "yaw_kp: expected a number" in r.reason
+    assert servo.get_parameter("yaw_kp").type_ == servo.get_parameter("yaw_kp").Type.DOUBLE
+
+
+def test_unknown_keys_name_the_nearest_valid_one():
+    from diver_follow.params import unknown_keys
+
+    known = ["yaw_kp", "yaw_ki", "heave_kp", "stale_timeout"]
+    keys = ["yaw_kpp", "stale_timout", "use_sim_time", "start_type_description_service",
+            "qos_overrides./parameter_events.publisher.depth", "zzz", "yaw_kp"]
+    assert unknown_keys(keys, known) == [("stale_timout", "stale_timeout"),
+                                         ("yaw_kpp", "yaw_kp"), ("zzz", None)]
