@@ -492,3 +492,41 @@ def test_servo_fuzz_never_commands_nan_or_out_of_range(ros_context, executor, sp
         pub.publish(track_msg(t2 + 0.05 * i))
         spin(executor, lambda: False, 0.05)
     assert heard[-1].wrench.torque.z < -0.01
+
+
+# ------------------------------------------------------------------------ log floods
+def test_servo_and_tracker_logs_stay_bounded_under_a_flood(ros_context):
+    """Issue 17.7: 600 track messages whose state flips every message, with outlier
+    stamps and garbage between them, and 600 spectra of which most carry outlier stamps,
+    write a handful of lines (one per kind of line per 2 s, each saying how many it held
+    back), not one per message."""
+    srv = ServoNode(context=ros_context, parameter_overrides=[
+        Parameter("enabled_at_start", value=True)])
+    trk = TrackerNode(context=ros_context)
+    try:
+        s_spy, t_spy = spy_logger(srv), spy_logger(trk)
+        wall = [0.0]  # the limiters' clock, driven here: 10 ms per round, 6 s in all
+        srv.log._clock = trk.log._clock = lambda: wall[0]
+        rng = random.Random(5)
+        t0 = srv.get_clock().now().nanoseconds * 1e-9
+        for i in range(600):
+            srv._on_track(track_msg(t0 + 0.01 * i, state=("tracking", "lost")[i % 2]))
+            srv._on_track(track_msg(t0 + rng.choice([1e6, -500.0])))
+            srv._on_track(bad_track(rng, t0 + 0.01 * i))
+            srv._on_timer()
+            wall[0] += 0.01
+            stamp = T0 + i / FPS
+            trk._on_spectra(spectra_msg(i, stamp))
+            trk._on_spectra(spectra_msg(i, stamp + rng.choice([1e6, -500.0])))
+            trk._on_spectra(bad_spectra(rng, spectra_msg(i, stamp)))
+        srv._publish_diagnostics()
+        trk._publish_diagnostics()
+        periods = wall[0] / 2.0 + 2
+        for spy, node in ((s_spy, srv), (t_spy, trk)):
+            kinds = len(node.log.suppressed) + 1
+            assert len(spy.calls) <= kinds * periods, [c[1] for c in spy.calls][:20]
+            assert sum(node.log.suppressed.values()) > 500
+        assert any("suppressed" in c[1] for c in s_spy.calls + t_spy.calls)
+    finally:
+        srv.destroy_node()
+        trk.destroy_node()

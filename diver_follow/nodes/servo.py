@@ -84,6 +84,10 @@ class ServoNode(Node):
         return response
 
     def _on_track(self, msg):
+        with self.log.warnings_to_log("servo"):  # numpy warnings: to the log, limited
+            self._handle_track(msg)
+
+    def _handle_track(self, msg):
         try:
             t = wire.decode_track(msg)
         except wire.WireError as exc:
@@ -94,8 +98,7 @@ class ServoNode(Node):
                        image_h=t.image_h, vx=t.vx, vy=t.vy, range_proxy=t.range_proxy,
                        coasting=t.coasting, time_since_update=t.time_since_update)
         jumps, outliers = self.loop.timeline.guard.jumps, self.loop.timeline.guard.outliers
-        with self.log.warnings_to_log("servo"):
-            cmd = self.loop.on_estimate(est, now_sec(self))
+        cmd = self.loop.on_estimate(est, now_sec(self))
         if self.loop.timeline.guard.outliers > outliers:
             self.log.log("warning", "outlier", f"track stamped {t.stamp:.3f} s dropped: a "
                          "lone outlier stamp (counted in stamp_outliers)")

@@ -81,6 +81,10 @@ class TrackerNode(Node):
             self.timer = replace_timer(self, self.timer, cfg.publish_rate, self._on_timer)
 
     def _on_spectra(self, msg):
+        with self.log.warnings_to_log("tracker"):  # numpy warnings: to the log, limited
+            self._handle_spectra(msg)
+
+    def _handle_spectra(self, msg):
         try:
             spectra = wire.decode_spectra(msg)
         except wire.WireError as exc:
@@ -93,13 +97,11 @@ class TrackerNode(Node):
         cands = candidates_from_spectra(spectra)
         jumps = self.tracker.stats["stamp_jumps"]
         outliers = self.tracker.stats["stamp_outliers"] + self.tracker.stats["stale_frames"]
-        with self.log.warnings_to_log("tracker"):
-            est = self.tracker.step(spectra.stamp, cands, spectra.image_size)
-            if self.tracker.stats["stamp_outliers"] + self.tracker.stats["stale_frames"] \
-                    > outliers:
-                self._flush_warnings()
-                return  # dropped by the stamp rule: nothing new to publish
-            self._range_proxy = range_proxy_near(spectra, est, self._range_proxy)
+        est = self.tracker.step(spectra.stamp, cands, spectra.image_size)
+        if self.tracker.stats["stamp_outliers"] + self.tracker.stats["stale_frames"] > outliers:
+            self._flush_warnings()
+            return  # dropped by the stamp rule: nothing new to publish
+        self._range_proxy = range_proxy_near(spectra, est, self._range_proxy)
         arrival = now_sec(self)
         if self.tracker.stats["stamp_jumps"] > jumps:
             self.clock.reset()
