@@ -81,9 +81,14 @@ def test_frames_in_spectra_and_track_out_with_stamps(ros_context, executor, spin
     assert min(stamps) >= 1000.0 + window - 2 / FPS
     s = wire.decode_spectra(rig.spectra[-1])
     assert s.image_size == (W, H) and s.amplitude.shape[0] == s.direction.size
-    assert spin(executor, lambda: len(rig.tracks) >= len(rig.spectra), 5)
-    track_stamps = {round(wire.stamp_to_sec(m.header.stamp), 6) for m in rig.tracks}
-    assert set(stamps) <= track_stamps
+    # wait for the answer to every spectra message, not for as many tracks as spectra:
+    # the tracker's timer also publishes (predict-only, at other stamps) when spectra
+    # are late, so a count can be reached while the last spectra are still in flight
+
+    def track_stamps():
+        return {round(wire.stamp_to_sec(m.header.stamp), 6) for m in rig.tracks}
+    assert spin(executor, lambda: set(stamps) <= track_stamps(), 5), \
+        sorted(set(stamps) - track_stamps())
     last = wire.decode_track(rig.tracks[-1])
     assert last.state == "tracking", last
     truth_x = 110 + 8 * (n - 1) / FPS
