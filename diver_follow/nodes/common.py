@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from typing import Callable
@@ -188,15 +189,37 @@ def spin_until_shutdown(executor) -> None:
             return
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def hold_stop_signals() -> None:
+    """Block SIGINT/SIGTERM in this thread (and the threads it starts from now on): a
+    stop that arrives stays pending until ``release_stop_signals``."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+
+
+def release_stop_signals() -> None:
+    """Unblock SIGINT/SIGTERM; a pending one is delivered now, to this thread (the only
+    one that does not block it when every other thread was started while held)."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
 def run_node(factory: Callable, args=None) -> int:
     """The Jazzy main() idiom: init, spin, clean shutdown on Ctrl-C or external shutdown.
 
     The node spins on ``make_executor()``. A parameter error at start-up (e.g. a
     wrong-typed YAML value) or an unknown ``DIVER_FOLLOW_EXECUTOR`` is printed as one
     clear line, and the process exits with status 2 instead of a traceback.
+
+    SIGINT/SIGTERM are held (``hold_stop_signals``; the launchers in ``scripts/`` hold
+    them from their first line, before the imports) until the node is built and added
+    to the executor, and again during the clean-up: a stop at any moment of start-up is
+    delivered once rclpy's handlers and the node exist and ends the spin, exit status 0,
+    no traceback and no log call on a shut-down context.
     """
     import os
 
+    hold_stop_signals()
     import cv2
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -214,6 +237,7 @@ def run_node(factory: Callable, args=None) -> int:
             raise ParamError(str(exc)) from None
         node = factory()
         executor.add_node(node)
+        release_stop_signals()  # a stop that came during start-up lands here
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -221,6 +245,7 @@ def run_node(factory: Callable, args=None) -> int:
         print(f"[FATAL] parameter error: {exc}", file=sys.stderr)
         code = 2
     finally:
+        hold_stop_signals()  # a second Ctrl-C must not interrupt the clean-up
         if executor is not None:
             if node is not None:
                 try:
