@@ -22,12 +22,26 @@ def _copy_source(dst: Path) -> Path:
     return src
 
 
+def _interpreter(path: Path) -> str:
+    """The interpreter named on an executable's '#!' line, resolved."""
+    first = path.read_text().splitlines()[0]
+    assert first.startswith("#!"), first
+    return os.path.realpath(first[2:].split()[0])
+
+
+def _runtime_pins() -> list[str]:
+    lines = (ROOT / "requirements.txt").read_text().split("# test and tooling")[0]
+    return [ln.strip() for ln in lines.splitlines() if ln.strip() and not ln.startswith("#")]
+
+
 def _check_prefix(prefix: Path):
     lib = prefix / "lib" / "diver_follow"
     for exe in NODES + ("diver-follow",):
         path = lib / exe
         assert path.is_file(), f"missing {path}"
         assert os.access(path, os.X_OK), f"not executable: {path}"
+        # issue 15.6: the interpreter that installed the package, like a console script
+        assert _interpreter(path) == os.path.realpath(sys.executable), (exe, _interpreter(path))
     marker = prefix / "share" / "ament_index" / "resource_index" / "packages" / "diver_follow"
     assert marker.is_file()
     xml = prefix / "share" / "diver_follow" / "package.xml"
@@ -54,6 +68,13 @@ def _check_prefix_wheel(prefix: Path):
         assert (lib / exe).is_file() and os.access(lib / exe, os.X_OK), exe
         text = (lib / exe).read_text()
         assert text.startswith("#!") and f"diver_follow.nodes.{exe}" in text
+        assert _interpreter(lib / exe) == os.path.realpath(sys.executable), exe
+    # issue 15.9: the 'pypi' extra installs the runtime pins of requirements.txt
+    meta = next(prefix.glob("lib/python*/site-packages/diver_follow-*.dist-info/METADATA"))
+    extra = sorted(ln.split(":", 1)[1].split(";")[0].strip()
+                   for ln in meta.read_text().splitlines()
+                   if ln.startswith("Requires-Dist:") and 'extra == "pypi"' in ln)
+    assert extra == sorted(_runtime_pins()) and "numpy" in " ".join(extra)
     assert (prefix / "bin" / "diver-follow").is_file()
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages"
             / "diver_follow").is_file()
