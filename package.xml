@@ -11,7 +11,11 @@
   <maintainer email="diver-follow@example.org">diver_follow maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Only keys that exist in rosdistro (test/test_package_xml.py checks them against
+       test/fixtures/rosdistro_keys.txt). rosbags has no rosdep key: install it with pip
+       (README, "On a ROS 2 Jazzy install"); so has mcap, used by the tests only. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -23,13 +27,13 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-filterpy-pip</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-mcap-pip</test_depend>
+  <test_depend>python3-scipy</test_depend>
   <test_depend>ament_flake8</test_depend>
 
   <export>

@@ -5,7 +5,9 @@
 
 Arguments: camera_topic (remapped to the detector's ``image``), input (raw|compressed),
 params_file, use_sim_time (pass true when a bag is played with --clock), source
-(camera|sim: sim also starts the closed-loop simulator node, which publishes ``image``).
+(camera|sim: sim also starts the closed-loop simulator node, which publishes ``image``),
+enabled_at_start (the servo starts enabled: default false on a robot, true with
+``source:=sim`` so the simulated camera follows the diver at once).
 """
 
 from launch import LaunchDescription
@@ -13,6 +15,7 @@ from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
 
@@ -35,6 +38,11 @@ def generate_launch_description():
                               description="true when a bag is replayed with /clock"),
         DeclareLaunchArgument("source", default_value="camera",
                               description="camera (or a bag) | sim (closed-loop simulator)"),
+        DeclareLaunchArgument(
+            "enabled_at_start",
+            default_value=PythonExpression(["'true' if '", LaunchConfiguration("source"),
+                                            "' == 'sim' else 'false'"]),
+            description="start the servo enabled (default: false, true with source:=sim)"),
         Node(package="diver_follow", executable="sim", name="sim", output="screen",
              parameters=common, remappings=[("image", camera)],
              condition=IfCondition(PythonExpression(["'", LaunchConfiguration("source"),
@@ -46,5 +54,6 @@ def generate_launch_description():
         Node(package="diver_follow", executable="tracker", name="tracker", output="screen",
              parameters=common),
         Node(package="diver_follow", executable="servo", name="servo", output="screen",
-             parameters=common),
+             parameters=common + [{"enabled_at_start": ParameterValue(
+                 LaunchConfiguration("enabled_at_start"), value_type=bool)}]),
     ])

@@ -49,3 +49,22 @@ def test_launch_description_builds():
     ld = mod.generate_launch_description()
     names = [getattr(e, "name", None) for e in ld.entities]
     assert "camera_topic" in names
+
+
+def test_enabled_at_start_argument_defaults_on_for_the_sim_only():
+    """Issue 15.5: `source:=sim` starts the servo enabled, a real robot does not."""
+    tree = ast.parse(LAUNCH.read_text())
+    decl = [c for c in _calls(tree, "DeclareLaunchArgument")
+            if c.args[0].value == "enabled_at_start"]
+    assert len(decl) == 1
+    default = ast.unparse(_kw(decl[0], "default_value"))
+    assert "'true' if '" in default and "== 'sim' else 'false'" in default
+    assert "LaunchConfiguration('source')" in default
+    servo = next(c for c in _calls(tree, "Node") if _kw(c, "executable").value == "servo")
+    params = ast.unparse(_kw(servo, "parameters"))
+    assert "'enabled_at_start'" in params and "value_type=bool" in params
+    # and the servo reads it: a start-up (read-only) parameter of its table
+    from diver_follow.control import SERVO_PARAMS
+
+    spec = next(s for s in SERVO_PARAMS if s.name == "enabled_at_start")
+    assert spec.default is False and spec.read_only
