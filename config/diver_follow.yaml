@@ -259,8 +259,9 @@ tracker:
     # association radius of the other divers' tracklets (plus their motion); unit: px; range:
     #   [1, 10000]; default: 60.0
     tracklet_gate_px: 60.0
-    # a frame at most this much older than the last is ignored; older resets; unit: s; range:
-    #   [0, 10]; default: 0.0
+    # a frame at most this much older than the last is ignored quietly; an older one is a stamp
+    #   outlier, dropped and counted (only a sustained jump resets); unit: s; range: [0, 10];
+    #   default: 0.0
     stale_tolerance_s: 0.0
 
 servo:
@@ -381,8 +382,8 @@ servo:
     # desired range proxy (e.g. diver height / image height); the proxy must grow as the diver
     #   gets closer; unit: range_proxy units; range: [0.001, 1000]; default: 0.3
     surge_setpoint: 0.3
-    # an estimate older than this (now - stamp) is stale: ramp to zero; unit: s; range: [0.01,
-    #   10]; default: 0.5
+    # a track whose last measurement is older than this (now - stamp + time_since_update) is
+    #   stale: ramp to zero; unit: s; range: [0.01, 10]; default: 0.5
     stale_timeout: 0.5
     # time to ramp the commands linearly to zero when stale or lost; unit: s; range: [0, 10];
     #   default: 1.0

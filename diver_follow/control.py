@@ -398,8 +398,8 @@ SERVO_PARAMS: tuple[ParamSpec, ...] = tuple(
                   "desired range proxy (e.g. diver height / image height); the proxy must "
                   "grow as the diver gets closer", "range_proxy units", 1e-3, 1e3),
         ParamSpec("stale_timeout", 0.5,
-                  "an estimate older than this (now - stamp) is stale: ramp to zero", "s",
-                  0.01, 10.0),
+                  "a track whose last measurement is older than this (now - stamp + "
+                  "time_since_update) is stale: ramp to zero", "s", 0.01, 10.0),
         ParamSpec("ramp_down_time", 1.0,
                   "time to ramp the commands linearly to zero when stale or lost", "s",
                   0.0, 10.0),

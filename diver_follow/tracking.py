@@ -182,7 +182,8 @@ TRACKER_PARAMS: tuple[ParamSpec, ...] = (
               "association radius of the other divers' tracklets (plus their motion)",
               unit="px", lo=1.0, hi=10000.0),
     ParamSpec("stale_tolerance_s", 0.0,
-              "a frame at most this much older than the last is ignored; older resets",
+              "a frame at most this much older than the last is ignored quietly; an older "
+              "one is a stamp outlier, dropped and counted (only a sustained jump resets)",
               unit="s", lo=0.0, hi=10.0),
 )
 
