@@ -237,20 +237,22 @@ def _check_fields(msg) -> tuple[int, np.dtype]:
     return n_bins, dt
 
 
-# a point's centre may sit this far (px) outside the image (rounding); its trajectory's
-# start/end may reach one image size beyond the borders
-_EDGE_TOL_PX = 1.0
+# how far outside the image a point's centre may sit, as a fraction of the image side
+# (the detector's subwindow centres reach a few px past the border, e.g. after ego-motion
+# compensation); a trajectory's start/end may reach one image side beyond the borders
+EDGE_MARGIN = 0.25
 
 
 def _check_geometry(mat: np.ndarray, w: float, h: float) -> None:
-    """WireError unless every point's centre (x, y) lies in the w x h image, its start/end
-    within one image size of it and (vx, vy) is at most a unit vector: numbers a detector
-    can produce. Garbage coordinates would reach the tracker's filter (a sigma-point
-    spread lost under a huge mean is a singular covariance)."""
+    """WireError unless every point's centre (x, y) lies in the w x h image (with a margin
+    of ``EDGE_MARGIN`` x the side), its start/end within one image side of it and (vx, vy)
+    is at most a unit vector: numbers a detector can produce. Garbage coordinates would
+    reach the tracker's filter (a sigma-point spread lost under a huge mean is a singular
+    covariance)."""
     c = _COL
     x, y = mat[:, c["x"]], mat[:, c["y"]]
-    bad = np.flatnonzero((x < -_EDGE_TOL_PX) | (x > w + _EDGE_TOL_PX)
-                         | (y < -_EDGE_TOL_PX) | (y > h + _EDGE_TOL_PX))
+    mx, my = EDGE_MARGIN * w, EDGE_MARGIN * h
+    bad = np.flatnonzero((x < -mx) | (x > w + mx) | (y < -my) | (y > h + my))
     if bad.size:
         i = int(bad[0])
         raise WireError(f"values: point {i} at ({float(x[i]):.4g}, {float(y[i]):.4g}) px lies "

@@ -164,8 +164,9 @@ def test_spectra_non_finite_value_is_refused_naming_the_field(column):
 
 
 @pytest.mark.parametrize("column,value,what", [
-    ("x", 3e38, "outside the 768x576 image"), ("y", -40.0, "outside the 768x576 image"),
-    ("x", 769.5, "outside"), ("start_x", 1e9, "far outside"), ("end_y", -2e3, "far outside"),
+    ("x", 3e38, "outside the 768x576 image"), ("y", -150.0, "outside the 768x576 image"),
+    ("x", 768 * 1.26, "outside"), ("start_x", 1e9, "far outside"),
+    ("end_y", -2e3, "far outside"),
     ("vx", 30.0, "more than a unit vector")])
 def test_spectra_points_outside_the_image_are_refused_with_a_reason(column, value, what):
     """Issue 17.5: absurd coordinates never reach the tracker."""
@@ -175,8 +176,8 @@ def test_spectra_points_outside_the_image_are_refused_with_a_reason(column, valu
     msg.data = rec.tobytes()
     with pytest.raises(wire.WireError, match=what):
         wire.decode_spectra(msg)
-    # on the border is still inside
-    rec[column][2] = {"x": 768.0, "y": 0.0}.get(column, 0.0)
+    # a few px past the border is still a detector's point
+    rec[column][2] = {"x": 775.0, "y": -6.0}.get(column, 0.0)
     msg.data = rec.tobytes()
     wire.decode_spectra(msg)
 
