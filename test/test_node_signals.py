@@ -109,12 +109,15 @@ def _check(node, sig, moment):
     _stop_and_check(proc, sig, before)
 
 
-def test_misspelt_yaml_key_is_named_at_start_up(tmp_path):
+@pytest.mark.parametrize("node,typo,name", [
+    ("servo", "yaw_kpp", "yaw_kp"), ("tracker", "publish_rat", "publish_rate"),
+    ("detector", "queue_depht", "queue_depth"), ("sim", "scen", "scene")])
+def test_misspelt_yaml_key_is_named_at_start_up(tmp_path, node, typo, name):
     f = tmp_path / "p.yaml"
-    f.write_text("servo:\n  ros__parameters:\n    yaw_kpp: 1.0\n    rate: 20.0\n")
-    proc = _start("servo", "--params-file", str(f))
-    seen = _wait_for_line(proc, "servo ready")
-    assert "unknown parameter 'yaw_kpp' (did you mean 'yaw_kp'?)" in seen, seen
+    f.write_text(f"{node}:\n  ros__parameters:\n    {typo}: 1.0\n")
+    proc = _start(node, "--params-file", str(f))
+    seen = _wait_for_line(proc, "ready")
+    assert f"unknown parameter '{typo}' (did you mean '{name}'?)" in seen, seen
     # the exit status is not checked here: stopped within ms of start-up after a warning,
     # rclpy 7.1's EventsExecutor crashes in a few % of runs (SIGSEGV inside spin_once /
     # its destructor); the stop tests above do check it

@@ -34,7 +34,7 @@ from diver_follow import wire
 from diver_follow.nodes.common import (CAMERA_QOS, STREAM_QOS, RateMeter, diagnostic,
                                        run_node)
 from diver_follow.config_tables import DETECTOR_NODE_PARAMS, DetectorNodeConfig
-from diver_follow.params import ParamBinding
+from diver_follow.params import ParamBinding, warn_unknown_parameters
 from diver_follow.pipeline import default_reference_file
 from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
                                   load_reference)
@@ -52,6 +52,7 @@ class DetectorNode(Node):
                                         self._on_node_params)
         self.core_params = ParamBinding(self, DETECTOR_PARAMS, DetectorConfig,
                                         self._on_core_params)
+        warn_unknown_parameters(self, [DETECTOR_NODE_PARAMS, DETECTOR_PARAMS])
         self._lock = threading.Lock()
         self.detector = DirectionalDetector(self.core_params.config,
                                             reference=self._load_reference())

@@ -20,7 +20,7 @@ from sensor_msgs.msg import Image
 from diver_follow import image as im
 from diver_follow.footage.simcore import SIM_PARAMS, ClosedLoopSim, SimConfig
 from diver_follow.nodes.common import CAMERA_QOS, COMMAND_QOS, STREAM_QOS, now_sec, run_node
-from diver_follow.params import ParamBinding
+from diver_follow.params import ParamBinding, warn_unknown_parameters
 
 
 def truth_message(truth, header):
@@ -43,6 +43,7 @@ class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("sim", **kwargs)
         self.params = ParamBinding(self, SIM_PARAMS, SimConfig, self._on_params)
+        warn_unknown_parameters(self, [SIM_PARAMS])
         self.sim = ClosedLoopSim(self.params.config)
         self.img_pub = self.create_publisher(Image, "image", CAMERA_QOS)
         self.gt_pub = self.create_publisher(DiagnosticArray, "ground_truth", STREAM_QOS)
