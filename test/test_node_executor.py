@@ -39,13 +39,13 @@ def test_make_executor_kinds(ros_context, monkeypatch):
     monkeypatch.delenv(common.EXECUTOR_ENV, raising=False)
     ex, kind = common.make_executor(context=ros_context)
     try:
-        assert kind == ("events" if HAVE_EVENTS else "single")
-        assert isinstance(ex, SingleThreadedExecutor) == (kind == "single")
+        assert kind == "single" and isinstance(ex, SingleThreadedExecutor)
     finally:
         ex.shutdown()
-    monkeypatch.setenv(common.EXECUTOR_ENV, "single")
+    monkeypatch.setenv(common.EXECUTOR_ENV, "events")
     ex, kind = common.make_executor(context=ros_context)
-    assert kind == "single" and isinstance(ex, SingleThreadedExecutor)
+    assert kind == ("events" if HAVE_EVENTS else "single")
+    assert isinstance(ex, SingleThreadedExecutor) == (kind == "single")
     ex.shutdown()
     monkeypatch.setenv(common.EXECUTOR_ENV, "threaded")
     with pytest.raises(ValueError, match=common.EXECUTOR_ENV):

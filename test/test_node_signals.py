@@ -118,8 +118,4 @@ def test_misspelt_yaml_key_is_named_at_start_up(tmp_path, node, typo, name):
     proc = _start(node, "--params-file", str(f))
     seen = _wait_for_line(proc, "ready")
     assert f"unknown parameter '{typo}' (did you mean '{name}'?)" in seen, seen
-    # the exit status is not checked here: stopped within ms of start-up after a warning,
-    # rclpy 7.1's EventsExecutor crashes in a few % of runs (SIGSEGV inside spin_once /
-    # its destructor); the stop tests above do check it
-    proc.terminate()
-    proc.communicate(timeout=30)
+    _stop_and_check(proc, signal.SIGTERM, seen)

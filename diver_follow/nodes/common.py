@@ -100,23 +100,20 @@ SPIN_WAKE_S = 0.2
 
 
 def make_executor(context=None, kind: str | None = None):
-    """The executor a node process spins: rclpy's C++ ``EventsExecutor`` where this rclpy
-    has it (Jazzy >= 7.1.4; it waits and dispatches in C++, without the wait set the
-    ``SingleThreadedExecutor`` rebuilds in Python on every wake-up: measured here, a third
-    to a half less CPU per frame in the tracker and servo processes), else the
-    ``SingleThreadedExecutor``.
+    """The executor a node process spins: rclpy's ``SingleThreadedExecutor`` by default,
+    or with ``events`` its experimental C++ ``EventsExecutor`` where this rclpy has it
+    (Jazzy >= 7.1.4; less CPU per wake-up, but rclpy 7.1.6's sometimes crashes the process
+    on stop, and fails on callbacks that take (msg, message_info): opt-in only).
 
-    ``kind`` (default: the ``DIVER_FOLLOW_EXECUTOR`` environment variable, else ``events``)
+    ``kind`` (default: the ``DIVER_FOLLOW_EXECUTOR`` environment variable, else ``single``)
     is ``events`` or ``single``; anything else raises ValueError. Returns (executor, the
-    kind actually used). Caveat: rclpy 7.1.6's EventsExecutor fails (SystemError) on a
-    subscription callback that takes (msg, message_info); the nodes' callbacks take the
-    message only.
+    kind actually used).
     """
     import os
 
     from rclpy.executors import SingleThreadedExecutor
 
-    kind = (kind or os.environ.get(EXECUTOR_ENV, "") or "events").strip().lower()
+    kind = (kind or os.environ.get(EXECUTOR_ENV, "") or "single").strip().lower()
     if kind not in EXECUTOR_KINDS:
         raise ValueError(f"{EXECUTOR_ENV}: {kind!r} is not one of {', '.join(EXECUTOR_KINDS)}")
     if kind == "events":
