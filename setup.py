@@ -27,7 +27,8 @@ except ImportError:  # setuptools < 69 has none of its own
     from distutils.command.install_data import install_data
 
 package_name = 'diver_follow'
-node_executables = ['scripts/detector', 'scripts/tracker', 'scripts/servo', 'scripts/sim']
+node_executables = ['scripts/detector', 'scripts/tracker', 'scripts/servo', 'scripts/sim',
+                    'scripts/follower']
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-NODES = ("detector", "tracker", "servo", "sim")
+NODES = ("detector", "tracker", "servo", "sim", "follower")
 
 
 def _copy_source(dst: Path) -> Path:

@@ -73,7 +73,7 @@ def test_tracker_stops_cleanly_at_any_moment(sig, moment):
     _check("tracker", sig, moment)
 
 
-@pytest.mark.parametrize("node", ["detector", "servo", "sim"])
+@pytest.mark.parametrize("node", ["detector", "servo", "sim", "follower"])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
 @pytest.mark.parametrize("moment", [0.0, "ready"], ids=lambda m: f"at_{m}")
 def test_every_node_stops_cleanly(node, sig, moment):

@@ -18,9 +18,11 @@ SYSTEM = {
     "test_dev.py",
     "test_install.py",
     "test_faults.py::test_kill_and_restart_tracker_then_detector",
+    "test_follower.py",
     "test_faults.py::test_bad_yaml_at_start_up_is_a_clear_error_naming_the_key",
     "test_node_executor.py::test_node_processes_exit_cleanly_on_sigint_and_sigterm",
     "test_node_executor.py::test_unknown_executor_kind_is_a_clear_error",
+    "test_node_signals.py",
     "test_replay.py::test_ctrl_c_on_replay_exits_0_with_its_summary",
     "test_tracking.py::test_module_does_not_import_rclpy",
 }

@@ -5,7 +5,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -202,11 +202,19 @@ def release_stop_signals() -> None:
 
 
 def run_node(factory: Callable, args=None) -> int:
+    """One node in its own process: ``run_nodes([factory], args)``."""
+    return run_nodes([factory], args)
+
+
+def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None) -> int:
     """The Jazzy main() idiom: init, spin, clean shutdown on Ctrl-C or external shutdown.
 
-    The node spins on ``make_executor()``. A parameter error at start-up (e.g. a
-    wrong-typed YAML value) or an unknown ``DIVER_FOLLOW_EXECUTOR`` is printed as one
-    clear line, and the process exits with status 2 instead of a traceback.
+    Every node the ``factories`` build spins on one ``make_executor()`` in this process,
+    the way a component container runs them (same names, topics and parameters as when
+    each has a process of its own); ``ready`` is logged once all of them are up. A
+    parameter error at start-up (e.g. a wrong-typed YAML value) or an unknown
+    ``DIVER_FOLLOW_EXECUTOR`` is printed as one clear line, and the process exits with
+    status 2 instead of a traceback.
 
     SIGINT/SIGTERM are held (``hold_stop_signals``; the launchers in ``scripts/`` hold
     them from their first line, before the imports) until the node is built and added
@@ -224,7 +232,7 @@ def run_node(factory: Callable, args=None) -> int:
     cv2.setNumThreads(int(os.environ.get("OPENCV_NUM_THREADS", "1")))
     keep_large_buffers_mapped()
     rclpy.init(args=args)
-    node = None
+    nodes = []
     executor = None
     code = 0
     try:
@@ -232,8 +240,11 @@ def run_node(factory: Callable, args=None) -> int:
             executor, _ = make_executor()
         except ValueError as exc:
             raise ParamError(str(exc)) from None
-        node = factory()
-        executor.add_node(node)
+        for factory in factories:
+            nodes.append(factory())
+            executor.add_node(nodes[-1])
+        if ready:
+            nodes[-1].get_logger().info(ready)
         release_stop_signals()  # a stop that came during start-up lands here
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -244,13 +255,13 @@ def run_node(factory: Callable, args=None) -> int:
     finally:
         hold_stop_signals()  # a second Ctrl-C must not interrupt the clean-up
         if executor is not None:
-            if node is not None:
+            for node in nodes:
                 try:
                     executor.remove_node(node)
                 except Exception:  # already gone with a shut-down executor
                     pass
             executor.shutdown()
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
