@@ -39,7 +39,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'diver-follow = diver_follow.cli:main',
+            'diver-follow = diver_follow.tools.cli:main',
         ],
     },
 )

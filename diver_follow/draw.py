@@ -7,6 +7,10 @@ import math
 import cv2
 import numpy as np
 
+from diver_follow.params import build_config
+from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
+                                  direction_set)
+
 
 def _colour(v: float) -> tuple[int, int, int]:
     """0 -> dark blue, 1 -> red (BGR)."""
@@ -77,9 +81,6 @@ def geometry_figure(path, background: np.ndarray | None = None) -> None:
     """The README's picture of the operator geometry: (left) the paper layout's 17
     trajectories over a frame, (right) the grid layout: anchors and the 17 operator shapes
     of one anchor, magnified 3x."""
-    from diver_follow.params import build_config
-    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig, direction_set
-
     w, h = 768, 576
     panels = []
     for layout in ("paper", "grid"):
@@ -118,8 +119,6 @@ def geometry_figure(path, background: np.ndarray | None = None) -> None:
 
 
 def _grid_anchors(cfg, w, h):
-    from diver_follow.spectra import DirectionalDetector
-
     det = DirectionalDetector(cfg)
     det.process(np.zeros((h, w), np.uint8), 0.0)
     ops = det.operators()

@@ -94,7 +94,7 @@ def test_every_bag_command_gives_one_clear_line(bad_bags, tmp_path):
         c, k = job
         work = tmp_path / f"{c}_{k}"
         work.mkdir()
-        args = [sys.executable, "-m", "diver_follow.cli"] + _cmd(c, bad_bags[k], work)
+        args = [sys.executable, "-m", "diver_follow.tools.cli"] + _cmd(c, bad_bags[k], work)
         p = subprocess.Popen(args, cwd=work, env=_env(), stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, start_new_session=True)
         running.append((job, p))
@@ -149,7 +149,7 @@ def test_record_stops_cleanly_on_ctrl_c(tmp_path):
     th = threading.Thread(target=talk, daemon=True)
     th.start()
     out_bag = tmp_path / "rec"
-    p = subprocess.Popen([sys.executable, "-m", "diver_follow.cli", "record", str(out_bag),
+    p = subprocess.Popen([sys.executable, "-m", "diver_follow.tools.cli", "record", str(out_bag),
                           "--topics", "/chatter"], env=_env(), stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:

@@ -1,4 +1,4 @@
-"""``diver_follow.bench`` on tiny settings: structure, positive finite numbers (no timing
+"""``diver_follow.tools.bench`` on tiny settings: structure, positive finite numbers (no timing
 thresholds: the machine running the tests may be slow or busy)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from diver_follow import bench
+from diver_follow.tools import bench
 
 
 def _positive(v) -> bool:

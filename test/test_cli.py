@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from diver_follow.offline import CSV_COLUMNS, run_track
+from diver_follow.tools.offline import CSV_COLUMNS, run_track
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def cli(*args, check=True):
-    r = subprocess.run([sys.executable, "-m", "diver_follow.cli", *map(str, args)],
+    r = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", *map(str, args)],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     if check:
         assert r.returncode == 0, r.stdout + r.stderr
@@ -75,7 +75,7 @@ def test_evaluate_generator_and_mot_ground_truth(footage, tmp_path):
 
 
 def test_evaluate_scores_a_perfect_and_a_wrong_track(tmp_path):
-    from diver_follow.evaluate import GTFrame, evaluate
+    from diver_follow.tools.evaluate import GTFrame, evaluate
 
     gt = {i: GTFrame([(100, 100, 50, 50)], [(125, 125)]) for i in range(20)}
     gt.update({i: GTFrame([], []) for i in range(20, 30)})

@@ -17,9 +17,9 @@ import cv2
 import numpy as np
 import pytest
 
-from diver_follow import dataset
-from diver_follow.dataset import DatasetError, discover_clips, read_clip_truth
-from diver_follow.separation import auc, box_mask, roc_curve, threshold_at_fpr
+from diver_follow.tools import dataset
+from diver_follow.tools.dataset import DatasetError, discover_clips, read_clip_truth
+from diver_follow.tools.separation import auc, box_mask, roc_curve, threshold_at_fpr
 
 ROOT = Path(__file__).resolve().parent.parent
 REAL = ROOT.parent / "shared" / "footage" / "real"
@@ -203,7 +203,7 @@ def test_detector_maps_only_when_asked():
 def test_results_footage_end_to_end(clips, tmp_path):
     root, _ = clips
     md, png = tmp_path / "real.md", tmp_path / "roc.png"
-    r = subprocess.run([sys.executable, "-m", "diver_follow.cli", "results", "--footage",
+    r = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results", "--footage",
                         str(root), "--json", "--out", str(md), "--roc", str(png),
                         "--roc-seconds", "2.5"], cwd=ROOT, capture_output=True, text=True,
                        timeout=600)
@@ -223,7 +223,7 @@ def test_results_footage_end_to_end(clips, tmp_path):
     assert "| negative (negative) | 10.00 (video) | always centre |" in text
     assert "| score (per place) |" in text
     assert png.stat().st_size > 10000
-    bad = subprocess.run([sys.executable, "-m", "diver_follow.cli", "results", "--footage",
+    bad = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results", "--footage",
                           str(tmp_path / "nothing")], cwd=ROOT, capture_output=True, text=True)
     assert bad.returncode == 2 and "no such folder" in bad.stderr
 

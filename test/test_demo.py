@@ -16,7 +16,7 @@ pytestmark = pytest.mark.system
 
 def test_demo_end_to_end(tmp_path):
     out = tmp_path / "demo"
-    r = subprocess.run([sys.executable, "-m", "diver_follow.cli", "demo", "--out", str(out)],
+    r = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "demo", "--out", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     text = r.stdout
@@ -37,11 +37,11 @@ def test_demo_end_to_end(tmp_path):
 
 
 def test_sim_demo_writes_its_own_video_plot_and_a_small_recording(tmp_path):
-    from diver_follow import demo, simdemo
+    from diver_follow.tools import demo, simdemo
 
     assert Path(simdemo.DEFAULT_OUT) != Path(demo.DEFAULT_OUT)
     out = tmp_path / "sim"
-    r = subprocess.run([sys.executable, "-m", "diver_follow.cli", "demo", "--sim",
+    r = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "demo", "--sim",
                         "--duration", "6", "--out", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]

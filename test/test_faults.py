@@ -1,7 +1,7 @@
 """Faults (issue 9): node processes killed and restarted mid-run, time going backwards, a
 frame flood, and every parameter of every node refusing bad values (live and from YAML).
 
-The process tests start the nodes like ``diver-follow demo`` does (``demo.start_nodes``,
+The process tests start the nodes like ``diver-follow demo`` does (``nodeprocs.start_nodes``,
 this test process's ROS_DOMAIN_ID) and publish a kicking-blob camera stream at 10 fps
 from here.
 """
@@ -26,7 +26,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import Image, PointCloud2  # noqa: E402
 
-from diver_follow import demo  # noqa: E402
+from diver_follow.tools import nodeprocs  # noqa: E402
 from diver_follow import image as im  # noqa: E402
 from diver_follow import wire  # noqa: E402
 from diver_follow.config_tables import node_tables  # noqa: E402
@@ -61,7 +61,7 @@ def values(c):
 class Feeder:
     """Publishes the camera stream at 10 fps and records cmd_thrust with arrival times."""
 
-    def __init__(self, ctx, executor, topic=demo.CAMERA):
+    def __init__(self, ctx, executor, topic=nodeprocs.CAMERA):
         self.io = Node("faults_io", context=ctx)
         self.pub = self.io.create_publisher(Image, topic, CAMERA_QOS)
         self.cmds: list[tuple[float, tuple]] = []
@@ -105,8 +105,8 @@ SERVO_ARGS = ["-p", "enabled_at_start:=true", "-p", f"stale_timeout:={STALE}",
 def _start(tmp_path, names, tag):
     d = tmp_path / tag
     d.mkdir()
-    return demo.start_nodes(demo.ros_env(), d, extra={"servo": SERVO_ARGS}, sim_time=False,
-                            names=names), d
+    return nodeprocs.start_nodes(nodeprocs.ros_env(), d, extra={"servo": SERVO_ARGS},
+                                 sim_time=False, names=names), d
 
 
 def _logs(d):
@@ -141,8 +141,8 @@ def test_kill_and_restart_tracker_then_detector(tmp_path, ros_context, executor)
             assert f.run(40.0, until=lambda: f.active(t_restart)), \
                 f"{victim} restarted: track not re-acquired / commands not resumed"
     finally:
-        codes = demo.stop_nodes({k: v for k, v in procs.items() if v[0].poll() is None})
-        codes.update(demo.stop_nodes(restarted))
+        codes = nodeprocs.stop_nodes({k: v for k, v in procs.items() if v[0].poll() is None})
+        codes.update(nodeprocs.stop_nodes(restarted))
     assert all(c == 0 for c in codes.values()), codes
     for d in tmp_path.iterdir():
         for name, text in _logs(d).items():
@@ -407,7 +407,7 @@ OUT_OF_RANGE_YAML = {"tracker": ("publish_rate", "0.001")}
 
 
 def test_bad_yaml_at_start_up_is_a_clear_error_naming_the_key(tmp_path):
-    env = demo.ros_env()
+    env = nodeprocs.ros_env()
     runs = {}
     for tag, table in (("type", BAD_YAML), ("range", OUT_OF_RANGE_YAML)):
         for node, (key, val) in table.items():
@@ -433,7 +433,7 @@ def test_bad_yaml_at_start_up_is_a_clear_error_naming_the_key(tmp_path):
 
 # ------------------------------------------------------------------ soak (short)
 def test_soak_short_run_reports_and_loses_nothing():
-    from diver_follow.soak import run_soak
+    from diver_follow.tools.soak import run_soak
 
     res = run_soak(bag_seconds=30.0, print_report=False)
     assert res["frames_published"] == 300 and res["bag_seconds"] == pytest.approx(30.0)
@@ -455,7 +455,7 @@ def test_soak_counts_a_real_loss_and_keeps_its_pace(monkeypatch):
     sends every frame (it waits for its own consumers at most once, then books the gap as
     lost) and reports exactly those three as missing."""
     from diver_follow.nodes import detector as det_mod
-    from diver_follow.soak import run_soak
+    from diver_follow.tools.soak import run_soak
 
     orig_init = det_mod.DetectorNode.__init__
 

@@ -22,7 +22,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from diver_follow import demo, wire  # noqa: E402
+from diver_follow import wire  # noqa: E402
+from diver_follow.tools import nodeprocs  # noqa: E402
 from diver_follow.nodes import common  # noqa: E402
 from diver_follow.nodes.common import STREAM_QOS, header_at  # noqa: E402
 from diver_follow.nodes.servo import ServoNode  # noqa: E402
@@ -130,7 +131,7 @@ KINDS = ["single"] + (["events"] if HAVE_EVENTS else [])
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_node_processes_exit_cleanly_on_sigint_and_sigterm(tmp_path, kind):
-    env = demo.ros_env()
+    env = nodeprocs.ros_env()
     env[common.EXECUTOR_ENV] = kind
     runs = []
     for node, sig in (("servo", signal.SIGINT), ("tracker", signal.SIGTERM),
@@ -162,7 +163,7 @@ def test_node_processes_exit_cleanly_on_sigint_and_sigterm(tmp_path, kind):
 
 
 def test_unknown_executor_kind_is_a_clear_error(tmp_path):
-    env = demo.ros_env()
+    env = nodeprocs.ros_env()
     env[common.EXECUTOR_ENV] = "threaded"
     p = subprocess.run([sys.executable, "-m", "diver_follow.nodes.servo"], env=env,
                        capture_output=True, text=True, timeout=60)

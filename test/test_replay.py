@@ -18,7 +18,7 @@ from sensor_msgs.msg import CompressedImage, Image  # noqa: E402
 from diver_follow import wire  # noqa: E402
 from diver_follow.bags import open_bag, write_scene_bag  # noqa: E402
 from diver_follow.footage import Frame, FrameTruth  # noqa: E402
-from diver_follow.replay import BagPlayer, TopicRecorder, qos_from_offered  # noqa: E402
+from diver_follow.tools.replay import BagPlayer, TopicRecorder, qos_from_offered  # noqa: E402
 
 RATE_TOLERANCE = 0.15  # replayed inter-frame gaps within 15 % of the recorded ones (median)
 
@@ -121,7 +121,7 @@ def test_recorder_writes_what_it_hears(tmp_path, ros_context, executor, spin):
 
 
 def test_start_line_names_every_published_topic_and_type(small_bag, ros_context):
-    from diver_follow.replay import start_line
+    from diver_follow.tools.replay import start_line
 
     player = BagPlayer(small_bag, context=ros_context)
     try:
@@ -163,7 +163,7 @@ def test_ctrl_c_on_replay_exits_0_with_its_summary(sig):
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent
-    proc = subprocess.Popen([sys.executable, "-m", "diver_follow.cli", "replay",
+    proc = subprocess.Popen([sys.executable, "-m", "diver_follow.tools.cli", "replay",
                              str(root / "bags" / "pool")], cwd=root, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env=dict(os.environ, PYTHONPATH=str(root)))

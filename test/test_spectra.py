@@ -406,7 +406,7 @@ def test_ego_motion_ignores_a_bright_bubble_sweeping_across_open_water():
     frame and refused."""
     from diver_follow.footage import get_scene
     from diver_follow.footage.render import World
-    from diver_follow.sources import to_luminance
+    from diver_follow.tools.sources import to_luminance
 
     world = World(get_scene("ocean_diagonal"), seed=2)
     world._prev = (7.7, world.scripted_camera(7.7))

@@ -8,8 +8,8 @@ import re
 
 import pytest
 
-from diver_follow import cli
-from diver_follow.synth_out import write_synth
+from diver_follow.tools import cli
+from diver_follow.tools.synth_out import write_synth
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def test_bench_peer_venv_lives_in_the_user_cache(monkeypatch, tmp_path):
     import sys
     from pathlib import Path
 
-    from diver_follow import bench
+    from diver_follow.tools import bench
 
     monkeypatch.delenv(bench.BENCH_VENV_ENV, raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
@@ -91,7 +91,7 @@ def test_bench_peer_venv_lives_in_the_user_cache(monkeypatch, tmp_path):
 
 
 def test_tools_write_under_out_of_the_current_directory(monkeypatch, tmp_path):
-    from diver_follow.outputs import out_dir
+    from diver_follow.tools.outputs import out_dir
 
     monkeypatch.chdir(tmp_path)
     assert out_dir("bench") == tmp_path / "out" / "bench" and (tmp_path / "out").is_dir()
@@ -102,9 +102,9 @@ def test_tools_write_under_out_of_the_current_directory(monkeypatch, tmp_path):
 
 def test_soak_takes_a_bag_and_defaults_to_the_installed_one(tmp_path):
     from diver_follow.bags import BagError
-    from diver_follow.outputs import shipped_bag
+    from diver_follow.tools.outputs import shipped_bag
     from diver_follow.pipeline import share_file
-    from diver_follow.soak import run_soak
+    from diver_follow.tools.soak import run_soak
 
     assert shipped_bag("pool") == share_file("bags", "pool") and shipped_bag().is_dir()
     a = cli.build_parser().parse_args(["soak", "--bag", str(tmp_path / "b"),
@@ -119,7 +119,7 @@ def test_the_plot_shades_the_kick_band():
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from diver_follow.offline import TrackRun, track_figure
+    from diver_follow.tools.offline import TrackRun, track_figure
 
     run = TrackRun(rows=[{"stamp": "0.0", "x": "", "y": "", "state": "searching"}],
                    frames=1, kick_band=(1.0, 2.0))
@@ -139,7 +139,7 @@ def test_the_annotated_video_draws_the_true_box(tmp_path):
     import cv2
     import numpy as np
 
-    from diver_follow.offline import run_frames
+    from diver_follow.tools.offline import run_frames
 
     frames = [(i, i / 10, np.full((96, 128, 3), 90, np.uint8)) for i in range(5)]
     box = (30, 20, 50, 40)
@@ -158,7 +158,7 @@ def test_the_annotated_video_draws_the_true_box(tmp_path):
 
 
 def test_truth_boxes_of_every_source_kind(clips):
-    from diver_follow.sources import boxes_for, open_source, truth_boxes
+    from diver_follow.tools.sources import boxes_for, open_source, truth_boxes
 
     for name, fps in (("bag", None), ("imgs", 10.0), ("clip.mp4", None)):
         src = open_source(clips / name, fps=fps)

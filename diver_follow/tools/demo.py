@@ -13,116 +13,35 @@ instead of a bag.
 from __future__ import annotations
 
 import math
-import os
-import signal
-import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
 
-from diver_follow.pipeline import share_file
+from diver_follow.bags import BagError
+from diver_follow.tools.demo_report import analyse
+from diver_follow.tools.nodeprocs import (CAMERA, OUTPUTS, prepare_run, spin_until,
+                                          start_nodes, stop_nodes, wait_for)
+from diver_follow.tools.outputs import shipped_bag
+from diver_follow.tools.replay import BagPlayer, TopicRecorder, msg_class
 
-CAMERA = "/camera/image_raw"
 DEFAULT_OUT = "out/demo"
-OUTPUTS = {
-    "/diver/spectra": "sensor_msgs/msg/PointCloud2",
-    "/diver/track": "diagnostic_msgs/msg/DiagnosticArray",
-    "/diver/position": "geometry_msgs/msg/PointStamped",
-    "/cmd_thrust": "geometry_msgs/msg/WrenchStamped",
-}
 
 
 def default_bag() -> Path:
     """The shipped bags/pool from the installed share directory."""
-    from diver_follow.outputs import shipped_bag
-
     return shipped_bag("pool")
 
 
-def ros_env() -> dict:
-    env = dict(os.environ)
-    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(share_file("config", "fastdds_shm.xml"))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def start_nodes(env: dict, log_dir: Path, extra: dict[str, list[str]] | None = None,
-                sim_time: bool = True, names=("detector", "tracker", "servo")):
-    params = str(share_file("config", "diver_follow.yaml"))
-    procs = {}
-    for name in names:
-        args = [sys.executable, "-m", f"diver_follow.nodes.{name}", "--ros-args",
-                "--params-file", params, "-p", f"use_sim_time:={'true' if sim_time else 'false'}"]
-        if name in ("detector", "sim"):
-            args += ["-r", f"image:={CAMERA}"]
-        args += (extra or {}).get(name, [])
-        log = open(log_dir / f"{name}.log", "w")
-        procs[name] = (subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                        start_new_session=True), log)
-    return procs
-
-
-def stop_nodes(procs, timeout: float = 10.0) -> dict[str, int]:
-    codes = {}
-    for name, (p, _) in procs.items():
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    end = time.monotonic() + timeout
-    for name, (p, log) in procs.items():
-        try:
-            codes[name] = p.wait(timeout=max(end - time.monotonic(), 0.1))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            codes[name] = p.wait()
-        log.close()
-    return codes
-
-
-def prepare_run(out: Path, rec_name: str) -> tuple[dict, Path]:
-    """Output folder, the DDS environment (also set for this process, before rclpy starts)
-    and a fresh path for the recording."""
-    import shutil
-
-    out.mkdir(parents=True, exist_ok=True)
-    env = ros_env()
-    os.environ.update({k: env[k] for k in ("RMW_IMPLEMENTATION",
-                                            "FASTRTPS_DEFAULT_PROFILES_FILE",
-                                            "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    rec_path = out / rec_name
-    if rec_path.exists():
-        shutil.rmtree(rec_path)
-    return env, rec_path
-
-
-def wait_for(pred, timeout: float, step: float = 0.1) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
-
-
 def run_demo(a) -> int:
-    if a.sim:
-        from diver_follow.simdemo import run_sim_demo
-
-        return run_sim_demo(a)
     bag = Path(a.bag) if a.bag else default_bag()
     out = Path(a.out or DEFAULT_OUT)
     env, rec_path = prepare_run(out, "outputs")
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from diver_follow.bags import BagError
-    from diver_follow.replay import BagPlayer, TopicRecorder
-
     print(f"demo: bag {bag} (SYNTHETIC footage), output in {out}/")
     rclpy.init()
     player = recorder = None
@@ -145,7 +64,7 @@ def run_demo(a) -> int:
         ex = SingleThreadedExecutor()
         ex.add_node(recorder)
         ex.add_node(player)
-        spinner = threading.Thread(target=_spin, args=(ex, spin_stop), daemon=True)
+        spinner = threading.Thread(target=spin_until, args=(ex, spin_stop), daemon=True)
         spinner.start()
         ok = wait_for(lambda: raw_pub.get_subscription_count() >= 1
                       and all(recorder.count_publishers(t) >= 1 for t in OUTPUTS), 60.0)
@@ -172,21 +91,12 @@ def run_demo(a) -> int:
     return report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall)
 
 
-def _spin(ex, stop):
-    while not stop.is_set():
-        ex.spin_once(timeout_sec=0.05)
-
-
 def _stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
 
 
 def _arrival_logger(arrivals):
     """on_message hook: the wall arrival time of each output, by its header stamp."""
-    from rclpy.serialization import deserialize_message
-
-    from diver_follow.replay import msg_class
-
     classes = {t: msg_class(ty) for t, ty in OUTPUTS.items()}
 
     def on_message(topic, data):
@@ -223,8 +133,6 @@ def _latency(sent, arr, after=None) -> dict | None:
 
 
 def report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall) -> int:
-    from diver_follow.demo_report import analyse
-
     print("\n=== diver-follow demo ===")
     print(f"replayed {bag}: " + ", ".join(f"{t} {n}" for t, n in stats.published.items())
           + f" messages in {wall:.1f} s")

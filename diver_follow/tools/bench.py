@@ -23,18 +23,40 @@ as a JSON-able dict (``diver-follow bench --json``).
 
 from __future__ import annotations
 
+import cProfile
+import importlib
 import json
 import math
 import os
 import platform
+import pstats
+import resource
 import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from importlib import metadata
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+import cv2
+import numpy as np
+
+from diver_follow import image as im
+from diver_follow import wire
+from diver_follow.control import Estimate, ServoController, default_config
+from diver_follow.footage import render_scene
+from diver_follow.image import to_luminance
+from diver_follow.pipeline import candidates_from_spectra
+from diver_follow.spectra import DetectorConfig, DirectionalDetector
+from diver_follow.tools.evaluate import evaluate, truth_frames
+from diver_follow.tools.nodeprocs import CAMERA, ros_env, start_nodes, stop_nodes, wait_for
+from diver_follow.tools.offline import run_frames
+from diver_follow.tools.outputs import out_dir, user_cache
+from diver_follow.tracking import Candidate, DiverTracker
+
+ROOT = Path(__file__).resolve().parents[2]
 BENCH_VENV_ENV = "DIVER_FOLLOW_BENCH_VENV"
 SIZES = ((320, 240), (640, 480), (768, 576), (1280, 720))
 QUICK_SIZES = ((320, 240), (768, 576))
@@ -107,8 +129,6 @@ def _proc_kb(key: str) -> float:
                 return float(line.split()[1])
     except OSError:
         pass
-    import resource
-
     return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
@@ -134,23 +154,17 @@ class _Msg:
 
 
 def _frames(size, n: int, scene: str = "pool_across"):
-    from diver_follow.footage import render_scene
-
     return [f.image for f in render_scene(scene, seed=0, fps=10.0, duration=n / 10.0,
                                           size=tuple(size))]
 
 
 def _messages(bgr_frames, encoding: str):
-    import cv2
-
     if encoding == "mono8":
         return [_Msg(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY), "mono8") for f in bgr_frames]
     return [_Msg(f, "bgr8") for f in bgr_frames]
 
 
 def _stats(samples) -> dict:
-    import numpy as np
-
     a = np.asarray(samples, float) * 1e3
     return {"mean_ms": float(a.mean()), "median_ms": float(np.median(a)),
             "p99_ms": float(np.percentile(a, 99))}
@@ -160,14 +174,6 @@ def measure_pipeline(msgs, cfg=None, frames: int = 100, fps: float = 10.0,
                      skip: int = 5) -> dict:
     """Feed messages (looped) through to_luminance -> detector -> candidates -> tracker ->
     servo; median ms per stage over ``frames`` frames after the first full window."""
-    import numpy as np
-
-    from diver_follow.control import Estimate, ServoController, default_config
-    from diver_follow.image import to_luminance
-    from diver_follow.pipeline import candidates_from_spectra
-    from diver_follow.spectra import DetectorConfig, DirectionalDetector
-    from diver_follow.tracking import DiverTracker
-
     det = DirectionalDetector(cfg or DetectorConfig())
     trk = DiverTracker()
     servo = ServoController(default_config(enabled_at_start=True))
@@ -247,9 +253,6 @@ def measure_pipeline(msgs, cfg=None, frames: int = 100, fps: float = 10.0,
 def measure_floor(msgs, work_width: int, frames: int = 100) -> dict:
     """What no implementation can skip: the frame's bytes as an array, colour -> grey,
     cv2.resize(INTER_AREA) to the working size (process CPU time, medians; wall beside)."""
-    import cv2
-    import numpy as np
-
     w, h = msgs[0].width, msgs[0].height
     ww = int(work_width)
     wh = max(1, int(round(h * ww / w)))
@@ -286,11 +289,6 @@ def measure_floor(msgs, work_width: int, frames: int = 100) -> dict:
 def measure_tracker_servo(steps: int = 300, n_cand: int = 3) -> dict:
     """``DiverTracker.step`` with ``n_cand`` candidates (one a consistent diver, the rest
     clutter) and ``ServoController.update`` on a tracking estimate, isolated."""
-    import numpy as np
-
-    from diver_follow.control import Estimate, ServoController, default_config
-    from diver_follow.tracking import Candidate, DiverTracker
-
     rng = np.random.default_rng(0)
     freqs = np.arange(1, 11) * 0.5
     spec = np.exp(-0.5 * ((freqs - 1.5) / 0.4) ** 2) + 0.05
@@ -324,19 +322,12 @@ def measure_wire(bgr_frames, frames: int = 50) -> dict | None:
     """What a node adds around the core, per message (rclpy serialisation of the Image,
     ``image.luminance_of`` on the deserialised message, ``wire.encode_spectra`` +
     serialisation, deserialisation + ``wire.decode_spectra`` in the tracker)."""
-    try:
+    try:  # deferred and optional: the core bench runs without ROS
         from rclpy.serialization import deserialize_message, serialize_message
         from sensor_msgs.msg import Image, PointCloud2
         from std_msgs.msg import Header
     except ImportError as exc:
         return {"error": f"rclpy not importable: {exc}"}
-    import cv2
-    import numpy as np
-
-    from diver_follow import image as im
-    from diver_follow import wire
-    from diver_follow.spectra import DirectionalDetector
-
     msgs = []
     for f in bgr_frames:
         m = Image()
@@ -383,12 +374,6 @@ def measure_wire(bgr_frames, frames: int = 50) -> dict | None:
 def profile_detector(msgs, frames: int = 40, top: int = 10) -> dict:
     """cProfile of to_luminance + DirectionalDetector.process: the functions with the most
     own time, ms per frame (profiler overhead included)."""
-    import cProfile
-    import pstats
-
-    from diver_follow.image import to_luminance
-    from diver_follow.spectra import DirectionalDetector
-
     det = DirectionalDetector()
     i = 0
     while det.process(to_luminance(msgs[i % len(msgs)]), 100.0 + i / 10.0) is None:
@@ -431,10 +416,6 @@ def profile_detector(msgs, frames: int = 40, top: int = 10) -> dict:
 
 def core_bench(quick: bool = False) -> dict:
     """Items 1-3 (run inside the one-core subprocess)."""
-    import cv2
-
-    from diver_follow.spectra import DetectorConfig
-
     cv2.setNumThreads(1)
     sizes = QUICK_SIZES if quick else SIZES
     n_render, n_meas = (24, 30) if quick else (60, 150)
@@ -478,8 +459,6 @@ def core_bench(quick: bool = False) -> dict:
     out["wire"] = measure_wire(frames[ref], frames=15 if quick else 60)
     out["profile"] = profile_detector(msgs, frames=10 if quick else 60)
     out["peak_rss_mb"] = _proc_kb("VmHWM") / 1024.0
-    import resource
-
     out["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
@@ -543,7 +522,7 @@ def print_core(c: dict) -> None:
 def run_core_subprocess(quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "core.json"
-        cmd = [sys.executable, "-m", "diver_follow.bench", "--core", str(out)]
+        cmd = [sys.executable, "-m", "diver_follow.tools.bench", "--core", str(out)]
         if quick:
             cmd.append("--quick")
         subprocess.run(cmd, env=one_core_env(), check=True)
@@ -599,8 +578,6 @@ print(json.dumps(out))
 
 
 def _dist_version(name: str) -> str | None:
-    from importlib import metadata
-
     try:
         return metadata.version(name)
     except metadata.PackageNotFoundError:
@@ -611,16 +588,12 @@ def bench_venv() -> Path:
     """The peers' venv (opencv-contrib): ``$DIVER_FOLLOW_BENCH_VENV``, else
     ``~/.cache/diver_follow/venv-bench`` (``outputs.user_cache``); never in the checkout
     or an installed package."""
-    from diver_follow.outputs import user_cache
-
     return Path(os.environ.get(BENCH_VENV_ENV) or user_cache("venv-bench"))
 
 
 def ensure_bench_venv() -> tuple[Path | None, str]:
     """The peers' venv (``bench_venv()``) with opencv-contrib-python-headless of the main
     OpenCV's version. Returns (python or None, note)."""
-    import numpy as np
-
     BENCH_VENV = bench_venv()
 
     cv_ver = (_dist_version("opencv-python-headless") or _dist_version("opencv-python")
@@ -653,13 +626,7 @@ def ensure_bench_venv() -> tuple[Path | None, str]:
 
 
 def _ours(frames) -> dict:
-    import numpy as np
-
-    from diver_follow.evaluate import evaluate
-    from diver_follow.offline import run_frames
-    from diver_follow.results import _gt
-
-    gt = _gt([f.truth for f in frames])
+    gt = truth_frames([f.truth for f in frames])
     c0 = time.process_time()
     run = run_frames(((f.index, f.stamp, f.image) for f in frames))
     cpu_s = time.process_time() - c0
@@ -682,11 +649,6 @@ def _ours(frames) -> dict:
 def scene_job(scene: str, seconds: float, out_dir: Path) -> dict:
     """Render one scene, run our offline pipeline on it, write the frames and true boxes
     to ``out_dir/frames.npz`` for the peers (run in the one-core subprocess)."""
-    import cv2
-    import numpy as np
-
-    from diver_follow.footage import render_scene
-
     cv2.setNumThreads(1)
     frames = list(render_scene(scene, seed=0, fps=10.0, duration=seconds))
     row: dict = {"ours": _ours(frames)}
@@ -704,8 +666,6 @@ def scene_job(scene: str, seconds: float, out_dir: Path) -> dict:
 
 
 def run_peers(quick: bool = False, names=PEERS) -> dict:
-    import numpy as np
-
     py, note = ensure_bench_venv()
     _say(f"   peers: {note}")
     seconds = 6.0 if quick else 15.0
@@ -713,7 +673,7 @@ def run_peers(quick: bool = False, names=PEERS) -> dict:
     for scene in PEER_SCENES:
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
-            subprocess.run([sys.executable, "-m", "diver_follow.bench", "--scene", scene,
+            subprocess.run([sys.executable, "-m", "diver_follow.tools.bench", "--scene", scene,
                             str(seconds), str(tmp)], env=one_core_env(), check=True)
             row = json.loads((tmp / "scene.json").read_text())
             npz = tmp / "frames.npz"
@@ -789,12 +749,6 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
     delivery = command received - written, callback = callback - received). The detector's
     core time (its /diagnostics ``core_ms_median``) is reported beside, and subtracted in
     ``minus_core``. The node logs go to ``out`` (default ``./out/bench``)."""
-    import threading
-
-    from diver_follow.outputs import out_dir
-
-    from diver_follow.demo import ros_env, start_nodes, stop_nodes, wait_for
-
     seconds = seconds or (6.0 if quick else 15.0)
     env = ros_env()
     env["ROS_DOMAIN_ID"] = str(domain_id)
@@ -805,13 +759,13 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
     for k in ("RMW_IMPLEMENTATION", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DOMAIN_ID",
               "ROS_AUTOMATIC_DISCOVERY_RANGE"):
         os.environ[k] = env[k]
+    # deferred: rclpy fixes the RMW from os.environ (set just above) when first imported,
+    # and the rest of the bench runs without ROS
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
-
-    from rclpy.executors import SingleThreadedExecutor
-
-    from diver_follow.demo import CAMERA
 
     topics = {"/diver/spectra": "sensor_msgs.msg.PointCloud2",
               "/diver/track": "diagnostic_msgs.msg.DiagnosticArray",
@@ -844,10 +798,6 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
                                                      int(info["received_timestamp"]), now))
             return cb
 
-        import importlib
-
-        from diagnostic_msgs.msg import DiagnosticArray
-
         diag: dict[str, dict] = {}
 
         def on_diag(msg):
@@ -859,11 +809,11 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             node.create_subscription(getattr(importlib.import_module(mod), cls), t, hook(t),
                                      sub_qos, raw=True)
         msgs = []
-        for im in imgs:
+        for frame in imgs:
             m = Image()
-            m.height, m.width = im.shape[:2]
-            m.encoding, m.is_bigendian, m.step = "bgr8", 0, im.shape[1] * 3
-            m.data = im.tobytes()
+            m.height, m.width = frame.shape[:2]
+            m.encoding, m.is_bigendian, m.step = "bgr8", 0, frame.shape[1] * 3
+            m.data = frame.tobytes()
             m.header.frame_id = "camera"
             msgs.append(m)
         procs = start_nodes(env, log_dir, extra={"servo": ["-p", "enabled_at_start:=true"]},
@@ -994,8 +944,6 @@ def _latency_stats(sent: dict[int, int], arrivals: dict[str, dict[int, tuple]],
                    rate: float) -> dict:
     """``sent``: stamp -> publish time (ns); ``arrivals``: topic -> stamp -> (DDS source
     timestamp, DDS reception timestamp, callback time), ns. See ``run_latency``."""
-    import numpy as np
-
     def st(values):
         a = np.asarray(values, float)
         return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),

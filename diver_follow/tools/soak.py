@@ -20,7 +20,24 @@ import math
 import time
 from pathlib import Path
 
-from diver_follow.outputs import shipped_bag
+import cv2
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image, PointCloud2
+
+from diver_follow import image as im
+from diver_follow import wire
+from diver_follow.bags import BagError, iter_images
+from diver_follow.nodes.common import CAMERA_QOS, COMMAND_QOS, STREAM_QOS, header_at
+from diver_follow.nodes.detector import DetectorNode
+from diver_follow.nodes.servo import ServoNode
+from diver_follow.nodes.tracker import TrackerNode
+from diver_follow.tools.outputs import shipped_bag
 
 
 def rss_kib() -> int:
@@ -35,10 +52,6 @@ def rss_kib() -> int:
 
 
 def _load_frames(bag: Path):
-    import cv2
-
-    from diver_follow.bags import iter_images
-
     frames, stamps = [], []
     for stamp, img, _enc in iter_images(bag):
         frames.append(img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
@@ -50,24 +63,6 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
              print_report: bool = True, max_wall_s: float | None = None) -> dict:
     """Replay ``bag`` (default: the shipped ``bags/pool``, ``outputs.shipped_bag``) for
     ``bag_seconds`` of bag time; see above. Writes no file."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import WrenchStamped
-    from sensor_msgs.msg import Image, PointCloud2
-
-    from diver_follow import image as im
-    from diver_follow import wire
-    from diver_follow.bags import BagError
-    from diver_follow.nodes.common import CAMERA_QOS, COMMAND_QOS, STREAM_QOS, header_at
-    from diver_follow.nodes.detector import DetectorNode
-    from diver_follow.nodes.servo import ServoNode
-    from diver_follow.nodes.tracker import TrackerNode
-
     if not (bag_seconds > 0 and math.isfinite(bag_seconds)):
         raise BagError(f"--bag-seconds must be a positive number, got {bag_seconds}")
     bag = Path(bag) if bag else shipped_bag("pool")

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import cv2
 
+from diver_follow.bags import write_scene_bag
+from diver_follow.footage import Frame, get_scene, render_scene, write_truth_csv
+
 
 def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool = False) -> int:
-    from diver_follow.footage import Frame, get_scene, render_scene, write_truth_csv
-
     get_scene(scene)  # a clear error for an unknown scene name, before any work
     out = Path(out)
     frames = render_scene(scene, seed=seed, fps=fps, duration=duration)
@@ -38,7 +39,5 @@ def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool =
             writer.release()
         write_truth_csv(out.with_suffix(".gt.csv"), kept)
         return len(kept)
-    from diver_follow.bags import write_scene_bag
-
     counts = write_scene_bag(out, frames, scene=scene, seed=seed)
     return max(counts.values()) if counts else 0

@@ -14,10 +14,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
-from diver_follow.pipeline import Pipeline
-from diver_follow.sources import open_source, to_luminance
+from diver_follow.bags import BagError, open_bag
+from diver_follow.draw import draw_spectra, draw_track, draw_truth
+from diver_follow.params import build_config
+from diver_follow.pipeline import Pipeline, core_values, load_node_params
+from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+from diver_follow.tools.evaluate import acquire_after_window
+from diver_follow.tools.sources import boxes_for, open_source, to_luminance, truth_boxes
 
 CSV_COLUMNS = ("frame", "stamp", "state", "x", "y", "confidence", "direction")
 
@@ -39,8 +45,6 @@ class TrackRun:
         return self.frames / self.seconds if self.seconds > 0 else 0.0
 
     def summary(self) -> dict:
-        from diver_follow.evaluate import acquire_after_window
-
         tracking = sum(1 for r in self.rows if r["state"] == "tracking")
         acq = acquire_after_window([float(r["stamp"]) for r in self.rows],
                                    [r["state"] == "tracking" for r in self.rows],
@@ -79,6 +83,13 @@ class Progress:
             sys.stderr.write("\n")
 
 
+def detector_window(params=None) -> float:
+    """The detector's window (s) under the parameter YAML ``params`` (None: the shipped
+    defaults): its first output comes that long after the first frame."""
+    vals = core_values(load_node_params(params, "detector"), DETECTOR_PARAMS)
+    return build_config(DetectorConfig, DETECTOR_PARAMS, vals).window_s
+
+
 def _fmt(v: float) -> str:
     return "" if v is None or not math.isfinite(v) else f"{v:.2f}"
 
@@ -88,8 +99,6 @@ def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, vide
     src = open_source(source_path, fps=fps, topic=topic)
     total = None
     if src.kind == "bag":
-        from diver_follow.bags import BagError, open_bag
-
         try:
             with open_bag(src.path) as bag:
                 total = bag.counts.get(bag.camera_topic(topic))
@@ -97,8 +106,6 @@ def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, vide
             total = None  # the same error is raised, with its message, when reading frames
     truth = None
     if video is not None:
-        from diver_follow.sources import truth_boxes
-
         truth = truth_boxes(src)
     run = run_frames(src.frames(), params=params, video=video, video_fps=src.fps or 10.0,
                      progress=Progress(total, progress), limit=limit, truth=truth)
@@ -147,8 +154,6 @@ def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
             if on_step is not None:
                 on_step(i, img, out)
             if video is not None:
-                from diver_follow.sources import boxes_for
-
                 writer = _write_video_frame(writer, video, img, out, video_fps,
                                             boxes_for(truth, i, stamp))
             bar.update(run.frames, f"{est.state}")
@@ -187,10 +192,6 @@ def _keep_best(run: TrackRun, spectra, frame: int):
 
 
 def _write_video_frame(writer, path, img, out, fps, boxes=None):
-    import cv2
-
-    from diver_follow.draw import draw_spectra, draw_track, draw_truth
-
     canvas = img.copy() if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     draw_truth(canvas, boxes)
     if out.spectra is not None:
@@ -211,7 +212,7 @@ def _write_video_frame(writer, path, img, out, fps, boxes=None):
 
 def write_plot(path, run: TrackRun):
     """``track_figure(run)`` saved as an image at ``path``."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: heavy, and only a plot needs it
 
     fig = track_figure(run)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -222,7 +223,7 @@ def write_plot(path, run: TrackRun):
 def track_figure(run: TrackRun):
     """The track over time (left) and the amplitude spectra of the best frame's winning
     and a losing direction with the kick band shaded (right), as a matplotlib figure."""
-    import matplotlib
+    import matplotlib  # deferred: heavy, and only a plot needs it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

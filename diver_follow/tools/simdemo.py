@@ -20,10 +20,23 @@ import threading
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import Image, PointCloud2
 
-from diver_follow.demo import (CAMERA, OUTPUTS, _spin, prepare_run, start_nodes, stop_nodes,
-                               wait_for)
+from diver_follow import image as im
+from diver_follow import wire
+from diver_follow.draw import draw_track, draw_truth
+from diver_follow.nodes.common import CAMERA_QOS, STREAM_QOS
+from diver_follow.tools.demo_report import (kick_band, read_messages, recorded_tracks,
+                                            rows_from_tracks, thrust_summary)
+from diver_follow.tools.nodeprocs import (CAMERA, OUTPUTS, prepare_run, spin_until,
+                                          start_nodes, stop_nodes, wait_for)
+from diver_follow.tools.offline import TrackRun, write_csv, write_plot
+from diver_follow.tools.replay import TopicRecorder
 
 TRUTH = "/ground_truth"
 # recorded by default: everything but the spectra clouds (about 0.2 MB each)
@@ -43,11 +56,6 @@ class SimWatcher:
     ``FRAME_BUFFER`` frames wait for their track message."""
 
     def __init__(self, node, video_path: Path, fps: float = 10.0):
-        from diagnostic_msgs.msg import DiagnosticArray
-        from sensor_msgs.msg import Image, PointCloud2
-
-        from diver_follow.nodes.common import CAMERA_QOS, STREAM_QOS
-
         self.video_path = video_path
         self.fps = fps
         self.writer = None
@@ -64,8 +72,6 @@ class SimWatcher:
         node.create_subscription(PointCloud2, "/diver/spectra", self._on_spectra, STREAM_QOS)
 
     def _on_image(self, msg):
-        from diver_follow import image as im
-
         try:
             bgr = np.ascontiguousarray(im.to_bgr(msg)).copy()
         except im.ImageFormatError:
@@ -76,8 +82,6 @@ class SimWatcher:
                 self._write(*self.frames.popitem(last=False))
 
     def _on_track(self, msg):
-        from diver_follow import wire
-
         try:
             t = wire.decode_track(msg)
         except wire.WireError:
@@ -102,8 +106,6 @@ class SimWatcher:
                 self.truth.pop(next(iter(self.truth)))
 
     def _on_spectra(self, msg):
-        from diver_follow import wire
-
         self.spectra += 1
         try:
             s = wire.decode_spectra(msg)
@@ -116,10 +118,6 @@ class SimWatcher:
             self.best = (score, s)
 
     def _write(self, key: int, bgr: np.ndarray):
-        import cv2
-
-        from diver_follow.draw import draw_track, draw_truth
-
         draw_truth(bgr, self.truth.get(key))
         t = self.tracks.pop(key, None)
         if t is not None:
@@ -142,11 +140,6 @@ class SimWatcher:
 
 
 def run_sim_demo(a) -> int:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from diver_follow.replay import TopicRecorder
-
     out = Path(a.out or DEFAULT_OUT)
     duration = a.duration or 30.0
     env, rec_path = prepare_run(out, "sim_outputs")
@@ -163,7 +156,7 @@ def run_sim_demo(a) -> int:
                             sim_time=False, names=("detector", "tracker", "servo", "sim"))
         ex = SingleThreadedExecutor()
         ex.add_node(recorder)
-        th = threading.Thread(target=_spin, args=(ex, stop), daemon=True)
+        th = threading.Thread(target=spin_until, args=(ex, stop), daemon=True)
         th.start()
         ok = wait_for(lambda: all(recorder.count_publishers(t) >= 1
                                   for t in list(SIM_TOPICS) + ["/diver/spectra"]), 60)
@@ -192,11 +185,6 @@ def _bag_mib(path: Path) -> float:
 def write_plot_and_csv(out: Path, rec_path: Path, best) -> tuple[Path, Path]:
     """``sim_track.csv`` and ``sim.png`` from the recorded tracks at the true frames'
     stamps (the sim stamps its truth like its frames) and the best spectrum seen."""
-    from diver_follow import wire
-    from diver_follow.demo_report import (kick_band, read_messages, recorded_tracks,
-                                          rows_from_tracks)
-    from diver_follow.offline import TrackRun, write_csv, write_plot
-
     stamps = [wire.stamp_to_sec(m.header.stamp) for _, m in read_messages(rec_path, TRUTH)]
     rows = rows_from_tracks(stamps, recorded_tracks(rec_path))
     csv_path, png = out / "sim_track.csv", out / "sim.png"
@@ -217,9 +205,6 @@ def write_plot_and_csv(out: Path, rec_path: Path, best) -> tuple[Path, Path]:
 
 
 def report(out, rec_path, counts, codes, watcher=None) -> int:
-    from diver_follow import wire
-    from diver_follow.demo_report import read_messages, thrust_summary
-
     print("\n=== diver-follow demo --sim ===")
     for t in list(SIM_TOPICS) + ["/diver/spectra"]:
         note = " (counted, not recorded)" if t == "/diver/spectra" else ""

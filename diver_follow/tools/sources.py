@@ -13,6 +13,9 @@ from typing import Iterator
 import cv2
 import numpy as np
 
+from diver_follow.bags import BagError, iter_images, read_truth
+from diver_follow.tools.evaluate import EvalError, read_ground_truth
+
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
 
@@ -36,8 +39,6 @@ class Source:
         return self._image_frames()
 
     def _bag_frames(self):
-        from diver_follow.bags import BagError, iter_images
-
         try:
             for i, (stamp, img, _enc) in enumerate(iter_images(self.path, self.topic)):
                 yield i, float(stamp), img
@@ -123,8 +124,6 @@ def truth_boxes(src: Source) -> dict | None:
     h), ...]}`` (a bag by header stamp in whole microseconds, other footage by frame
     index), or None when the source has no truth."""
     if src.kind == "bag":
-        from diver_follow.bags import BagError, read_truth
-
         try:
             frames = read_truth(src.path)
         except BagError:
@@ -134,8 +133,6 @@ def truth_boxes(src: Source) -> dict | None:
     path = truth_file(src)
     if path is None:
         return None
-    from diver_follow.evaluate import EvalError, read_ground_truth
-
     try:
         gt = read_ground_truth(path)
     except EvalError:

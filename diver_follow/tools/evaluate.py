@@ -42,6 +42,14 @@ class GTFrame:
     centres: list
 
 
+def truth_frames(frames_truth) -> dict[int, GTFrame]:
+    """Ground truth by frame index from the generator's ``FrameTruth`` objects (or a bag's
+    ``/ground_truth``, ``bags.read_truth``), in list order: boxes (x, y, w, h) and centres
+    (x, y), px."""
+    return {i: GTFrame([tuple(d.box) for d in t.divers], [tuple(d.centre) for d in t.divers])
+            for i, t in enumerate(frames_truth)}
+
+
 def read_ground_truth(path) -> dict[int, GTFrame]:
     p = Path(path)
     if not p.is_file():
@@ -233,7 +241,7 @@ def write_json(res: dict, path=None) -> str:
 
 
 def plot_error(res: dict, path):
-    import matplotlib
+    import matplotlib  # deferred: heavy, and only a plot needs it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -9,35 +9,22 @@ import json
 import math
 from pathlib import Path
 
-from diver_follow.evaluate import GTFrame, evaluate
-from diver_follow.offline import run_frames
-
-
-
-def _gt(frames_truth) -> dict[int, GTFrame]:
-    return {i: GTFrame([tuple(d.box) for d in t.divers], [tuple(d.centre) for d in t.divers])
-            for i, t in enumerate(frames_truth)}
+from diver_follow.bags import iter_images, read_truth
+from diver_follow.footage import SCENES, render_scene
+from diver_follow.pipeline import share_file
+from diver_follow.tools.evaluate import evaluate, truth_frames
+from diver_follow.tools.offline import detector_window, run_frames
 
 
 def score_bag(bag: Path, params=None) -> dict:
-    from diver_follow.bags import iter_images, read_truth
-
     truth = [f.truth for f in read_truth(bag)]
     frames = ((i, s, img) for i, (s, img, _) in enumerate(iter_images(bag)))
     run = run_frames(frames, params=params)
-    return evaluate(run.rows, _gt(truth), window_s=_window(params))
-
-
-def _window(params) -> float:
-    from diver_follow.cli import _detector_window
-
-    return _detector_window(params)
+    return evaluate(run.rows, truth_frames(truth), window_s=detector_window(params))
 
 
 def score_scene(name: str, seconds: float, seed: int = 2, fps: float = 10.0,
                 params=None) -> dict:
-    from diver_follow.footage import render_scene
-
     truth = []
 
     def frames():
@@ -46,7 +33,7 @@ def score_scene(name: str, seconds: float, seed: int = 2, fps: float = 10.0,
             yield f.index, f.stamp, f.image
 
     run = run_frames(frames(), params=params)
-    return evaluate(run.rows, _gt(truth), window_s=_window(params))
+    return evaluate(run.rows, truth_frames(truth), window_s=detector_window(params))
 
 
 def _cell(v, pct=False, unit=""):
@@ -56,11 +43,7 @@ def _cell(v, pct=False, unit=""):
 
 
 def results_table(seconds: float = 20.0, as_json: bool = False, params=None) -> str:
-    from diver_follow.footage import SCENES
-
     rows = []
-    from diver_follow.pipeline import share_file
-
     for bag in sorted(p for p in share_file("bags").iterdir() if p.is_dir()):
         rows.append((f"bag {bag.name}", score_bag(bag, params)))
     for name in SCENES:

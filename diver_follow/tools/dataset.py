@@ -32,9 +32,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from diver_follow.evaluate import EvalError, GTFrame, evaluate, public, read_ground_truth
-from diver_follow.separation import RegionSampler, separation
-from diver_follow.sources import IMAGE_EXTS, VIDEO_EXTS, open_source
+import cv2
+
+from diver_follow.footage import SCENES, render_scene
+from diver_follow.pipeline import Pipeline
+from diver_follow.spectra import STATUS_NO_CANDIDATE, STATUS_OK
+from diver_follow.tools.evaluate import EvalError, GTFrame, evaluate, public, read_ground_truth
+from diver_follow.tools.separation import RegionSampler, separation
+from diver_follow.tools.offline import detector_window, run_frames
+from diver_follow.tools.sources import IMAGE_EXTS, VIDEO_EXTS, open_source
 
 METHODS = ("ours", "paper_ratio", "paper_bhattacharyya", "centre")
 METHOD_LABELS = {"ours": "this detector", "paper_ratio": "paper, ratio",
@@ -105,8 +111,6 @@ def clip_fps(folder: Path, video: Path | None, fallback: float | None) -> tuple[
         if m:
             return _positive(m.group(1), info), "info.md"
     if video is not None:
-        import cv2
-
         cap = cv2.VideoCapture(str(video))
         rate = cap.get(cv2.CAP_PROP_FPS) if cap.isOpened() else 0.0
         cap.release()
@@ -181,9 +185,6 @@ def run_method(frames, method: str, params=None, sampler=None, truth=None):
     if method == "centre":
         rows, size = _centre_rows(frames)
         return rows, size, {}
-    from diver_follow.offline import run_frames
-    from diver_follow.pipeline import Pipeline
-
     if method not in ("ours", *PAPER_MODES):
         raise ValueError(f"unknown method {method!r}")
     pipe = Pipeline(params_file=params, detector_overrides=PAPER_MODES.get(method))
@@ -208,15 +209,9 @@ def run_method(frames, method: str, params=None, sampler=None, truth=None):
     return run.rows, (size[0], size[1]), status
 
 
-def _window(params) -> float:
-    from diver_follow.cli import _detector_window
-
-    return _detector_window(params)
-
-
 def score_clip(clip: Clip, params=None, methods=METHODS, sampler=None, log=None) -> dict:
     """{method: evaluate() metrics (public keys) + ``detector_status``} for one clip."""
-    window = _window(params)
+    window = detector_window(params)
     out = {}
     for m in methods:
         t0 = time.perf_counter()
@@ -257,8 +252,6 @@ def sample_scenes(params=None, seconds: float = ROC_SCENE_SECONDS, seed: int = R
                   scenes=None, log=None) -> RegionSampler:
     """The detector's maps on every generated scene type (SYNTHETIC, ``seed``,
     ``seconds`` long, 10 fps), sampled against the generator's truth."""
-    from diver_follow.footage import SCENES, render_scene
-
     sampler = RegionSampler()
     for name in scenes or SCENES:
         truth: dict[int, GTFrame] = {}
@@ -290,8 +283,6 @@ def _num(v, digits=3):
 
 def format_markdown(res: dict) -> str:
     """The clip table (and, with a separation, its AUC and threshold tables)."""
-    from diver_follow.spectra import STATUS_NO_CANDIDATE, STATUS_OK
-
     out = [f"Real footage: `{res['footage']}`"
            + (f", parameters `{res['params']}`" if res.get("params") else ", default "
               "parameters") + ". Baselines: the paper's modes are the same parameters "

@@ -22,11 +22,19 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image
 
-from diver_follow.bags import BagError, open_bag
+from diver_follow import image as im
+from diver_follow.bags import BagError, BagRecorder, open_bag
+from diver_follow.nodes.common import header_at
 
 
 def msg_class(msgtype: str):
@@ -90,16 +98,12 @@ class BagPlayer(Node):
             self.pubs[topic] = self.create_publisher(cls, topic,
                                                      qos_from_offered(self.reader.qos(topic)))
             if decompress and msgtype == "sensor_msgs/msg/CompressedImage":
-                from sensor_msgs.msg import Image
-
                 raw_topic = topic[: -len("/compressed")] if topic.endswith(
                     "/compressed") else topic + "/raw"
                 self.raw_pubs[topic] = self.create_publisher(Image, raw_topic,
                                                              qos_profile_sensor_data)
         self.clock_pub = None
         if clock:
-            from rosgraph_msgs.msg import Clock
-
             self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.stats = PlayStats(published={t: 0 for t in wanted})
 
@@ -123,9 +127,6 @@ class BagPlayer(Node):
     def _publish_clock(self, t_ns: int):
         if self.clock_pub is None:
             return
-        from builtin_interfaces.msg import Time
-        from rosgraph_msgs.msg import Clock
-
         self.clock_pub.publish(Clock(clock=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9)))
 
     def play(self) -> PlayStats:
@@ -170,9 +171,6 @@ class BagPlayer(Node):
         self.stats.bag_s += (last_t - t_first) * 1e-9
 
     def _publish_decompressed(self, topic, msgtype, raw):
-        from diver_follow import image as im
-        from diver_follow.nodes.common import header_at
-
         msg = self.reader.typestore.deserialize_cdr(bytes(raw), msgtype)
         try:
             bgr = im.compressed_to_numpy(msg)
@@ -195,8 +193,6 @@ class TopicRecorder(Node):
                  **kwargs):
         super().__init__("bag_recorder", **kwargs)
         self.on_message = on_message  # called as on_message(topic, cdr_bytes) after writing
-        from diver_follow.bags import BagRecorder
-
         self.recorder = BagRecorder(out, topics)
         self.lock = threading.Lock()
         self.subs = []
@@ -239,9 +235,6 @@ def start_line(player: BagPlayer) -> str:
 
 
 def replay_main(a) -> int:
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
     # Ctrl-C and SIGTERM only stop the player; the context stays valid until the end, so
     # no publish can fail on a context a signal shut down.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -267,9 +260,6 @@ def replay_main(a) -> int:
 
 
 def record_main(a) -> int:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
     rclpy.init()
     probe = rclpy.create_node("bag_recorder_probe")
     types: dict[str, str] = {}

@@ -6,12 +6,17 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from diver_follow import wire
 from diver_follow.bags import iter_images, open_bag, read_truth
-from diver_follow.evaluate import evaluate, format_report
-from diver_follow.offline import TrackRun, write_csv, write_plot
+from diver_follow.draw import draw_track, draw_truth
+from diver_follow.params import build_config
+from diver_follow.pipeline import core_values, load_node_params
+from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+from diver_follow.tools.evaluate import evaluate, format_report, truth_frames
+from diver_follow.tools.offline import TrackRun, detector_window, write_csv, write_plot
 
 
 def read_messages(path, topic):
@@ -91,10 +96,8 @@ def analyse(bag, rec_path, out_dir) -> dict:
     frame_stamps = [f.stamp for f in truth]
     tracks = recorded_tracks(rec_path)
     rows = rows_from_tracks(frame_stamps, tracks)
-    gt = {i: _gt_frame(f.truth) for i, f in enumerate(truth)}
-    from diver_follow.cli import _detector_window
-
-    res = evaluate(rows, gt, window_s=_detector_window(None))
+    gt = truth_frames([f.truth for f in truth])
+    res = evaluate(rows, gt, window_s=detector_window(None))
     t0 = frame_stamps[0] if frame_stamps else 0.0
     acq = next((float(r["stamp"]) - t0 for r in rows if r["state"] == "tracking"), None)
     lines = ["acquired at " + (f"t = {acq:.2f} s (bag time from the first frame)"
@@ -130,18 +133,8 @@ def _frame_of(stamps, s):
     return int(np.argmin(np.abs(np.asarray(stamps) - s)))
 
 
-def _gt_frame(truth):
-    from diver_follow.evaluate import GTFrame
-
-    return GTFrame([tuple(d.box) for d in truth.divers], [tuple(d.centre) for d in truth.divers])
-
-
 def kick_band(params) -> tuple[float, float]:
     """(low, high) Hz of the detector's kick band under the parameter file ``params``."""
-    from diver_follow.params import build_config
-    from diver_follow.pipeline import core_values, load_node_params
-    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
-
     cfg = build_config(DetectorConfig, DETECTOR_PARAMS,
                        core_values(load_node_params(params, "detector"), DETECTOR_PARAMS))
     return cfg.band_lo_hz, cfg.band_hi_hz
@@ -150,10 +143,6 @@ def kick_band(params) -> tuple[float, float]:
 def _video(bag, tracks, path, truth=None):
     """The bag's frames with the recorded track and (``truth``: stamp key -> boxes) the
     true boxes drawn, as mp4."""
-    import cv2
-
-    from diver_follow.draw import draw_track, draw_truth
-
     writer = None
     try:
         for stamp, img, _ in iter_images(bag):

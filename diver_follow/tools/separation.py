@@ -166,7 +166,7 @@ def separation(samplers: dict) -> dict:
 def plot_separation(samplers: dict, path) -> None:
     """Per map key (and the per-frame maximum of the final score): the positive and
     negative score distributions of each sampler and the ROC curves with their AUC."""
-    import matplotlib
+    import matplotlib  # deferred: heavy, and only a plot needs it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -1,16 +1,37 @@
 """diver-follow: find, track and follow a scuba diver by its flipper kick.
 
-Subcommands import what they need lazily, so ``--help`` is instant and the offline
-commands (track, evaluate, results, synth, reference, params) never start ROS."""
+``main(argv)`` parses one subcommand and returns its exit status: 0 done, 2 a user error
+(one line on stderr), 130 interrupted. The offline subcommands (track, evaluate, results,
+synth, reference, params) never import rclpy; demo, replay, record, soak and bench's
+latency run do."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
+import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from diver_follow import footage
+from diver_follow.bags import BagError, read_truth
+from diver_follow.config_tables import check_file, render_yaml
+from diver_follow.params import ParamError, build_config
+from diver_follow.pipeline import core_values, load_node_params
+from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, build_reference,
+                                  save_reference)
+from diver_follow.tools import dataset, separation
+from diver_follow.tools.bench import run_bench
+from diver_follow.tools.evaluate import (EvalError, evaluate, format_report, plot_error,
+                                         read_ground_truth, read_track_csv, write_json)
+from diver_follow.tools.offline import detector_window, run_track
+from diver_follow.tools.results import results_table
+from diver_follow.tools.sources import (SourceError, open_source, to_luminance,
+                                        truth_candidates, truth_file)
+from diver_follow.tools.synth_out import write_synth
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _roi(text: str):
@@ -143,11 +164,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from diver_follow.bags import BagError
-    from diver_follow.evaluate import EvalError
-    from diver_follow.params import ParamError
-    from diver_follow.sources import SourceError
-
     try:
         return int(COMMANDS[args.cmd](args) or 0)
     except (SourceError, BagError, EvalError, ParamError) as exc:
@@ -163,8 +179,6 @@ def main(argv=None) -> int:
 
 # ---------------------------------------------------------------------------- commands
 def cmd_track(a):
-    from diver_follow.offline import run_track
-
     out = a.out or f"{Path(a.source).name.rstrip('/')}.track.csv"
     run = run_track(a.source, out, params=a.params, fps=a.fps, topic=a.topic, video=a.video,
                     plot=a.plot, progress=None if not a.no_progress else False)
@@ -184,17 +198,11 @@ def _gt_for(source: str, gt_path, tmp_dir: Path):
     other footage the first of ``sources.truth_candidates`` that exists."""
     if gt_path:
         return gt_path
-    from diver_follow.evaluate import EvalError
-    from diver_follow.sources import open_source, truth_candidates, truth_file
-
     p = Path(source)
     src = open_source(p)
     if src.kind == "bag":
-        from diver_follow.bags import read_truth
-        from diver_follow.footage import write_truth_csv
-
         out = tmp_dir / "ground_truth.csv"
-        write_truth_csv(out, read_truth(p))
+        footage.write_truth_csv(out, read_truth(p))
         return out
     found = truth_file(src)
     if found is None:
@@ -204,27 +212,16 @@ def _gt_for(source: str, gt_path, tmp_dir: Path):
 
 
 def cmd_evaluate(a):
-    import tempfile
-
-    from diver_follow.evaluate import (evaluate, format_report, plot_error, read_ground_truth,
-                                       read_track_csv, write_json)
-
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         size = a.image_size
-        window = _detector_window(a.params)
+        window = detector_window(a.params)
         if a.source.endswith(".csv"):
             rows = read_track_csv(a.source)
             if a.gt is None:
-                from diver_follow.evaluate import EvalError
-
                 raise EvalError("--gt is needed with a track CSV")
             gt_path = a.gt
         else:
-            from diver_follow.offline import run_track
-
-            from diver_follow.sources import open_source
-
             # footage's truth file is looked for before the (long) tracking run; a bag's
             # own truth after it, so that a broken bag is reported as footage first
             is_bag = open_source(a.source, fps=a.fps).kind == "bag"
@@ -241,26 +238,12 @@ def cmd_evaluate(a):
     return 0
 
 
-def _detector_window(params) -> float:
-    """The detector's window (s) under ``params``: its first output comes after it."""
-    from diver_follow.params import build_config
-    from diver_follow.pipeline import core_values, load_node_params
-    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
-
-    vals = core_values(load_node_params(params, "detector"), DETECTOR_PARAMS)
-    return build_config(DetectorConfig, DETECTOR_PARAMS, vals).window_s
-
-
 def cmd_results(a):
     if a.footage is None:
         if a.roc or a.fps is not None or a.out:
             raise SystemExit("diver-follow results: --roc, --fps and --out need --footage DIR")
-        from diver_follow.results import results_table
-
         print(results_table(seconds=a.seconds, as_json=a.json, params=a.params))
         return 0
-    from diver_follow import dataset, separation
-
     res = dataset.dataset_results(a.footage, params=a.params, fps=a.fps, roc=bool(a.roc),
                                   scene_seconds=a.roc_seconds, log=dataset.stderr_log)
     if a.roc:
@@ -274,8 +257,6 @@ def cmd_results(a):
 
 
 def cmd_synth(a):
-    from diver_follow import footage
-
     if a.list:
         for name, spec in footage.SCENES.items():
             print(f"{name}: {getattr(spec, 'description', '')}")
@@ -286,20 +267,12 @@ def cmd_synth(a):
         return 0
     if not a.out:
         raise SystemExit("diver-follow synth: --out is needed (bag folder, .mp4 or --images)")
-    from diver_follow.synth_out import write_synth
-
     n = write_synth(a.scene, a.seed, a.fps, a.duration, a.out, images=a.images)
     print(f"wrote {n} SYNTHETIC frames of scene {a.scene!r} (seed {a.seed}) to {a.out}")
     return 0
 
 
 def cmd_reference(a):
-    from diver_follow.pipeline import core_values, load_node_params
-    from diver_follow.params import build_config
-    from diver_follow.sources import open_source, to_luminance
-    from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, build_reference,
-                                      save_reference)
-
     cfg = build_config(DetectorConfig, DETECTOR_PARAMS,
                        core_values(load_node_params(a.params, "detector"), DETECTOR_PARAMS))
     src = open_source(a.source, fps=a.fps, topic=a.topic)
@@ -314,27 +287,28 @@ def cmd_reference(a):
 
 
 def cmd_replay(a):
-    from diver_follow.replay import replay_main
+    from diver_follow.tools.replay import replay_main  # deferred: imports rclpy
 
     return replay_main(a)
 
 
 def cmd_record(a):
-    from diver_follow.replay import record_main
+    from diver_follow.tools.replay import record_main  # deferred: imports rclpy
 
     return record_main(a)
 
 
 def cmd_demo(a):
-    from diver_follow.demo import run_demo
+    if a.sim:
+        from diver_follow.tools.simdemo import run_sim_demo  # deferred: imports rclpy
+
+        return run_sim_demo(a)
+    from diver_follow.tools.demo import run_demo  # deferred: imports rclpy
 
     return run_demo(a)
 
 
 def cmd_bench(a):
-    import contextlib
-
-    from diver_follow.bench import run_bench
 
     # with --json the tables go to stderr, so stdout is the JSON alone
     with contextlib.redirect_stdout(sys.stderr) if a.json else contextlib.nullcontext():
@@ -346,7 +320,7 @@ def cmd_bench(a):
 
 
 def cmd_soak(a):
-    from diver_follow.soak import run_soak
+    from diver_follow.tools.soak import run_soak  # deferred: imports rclpy
 
     res = run_soak(bag_seconds=a.bag_seconds, bag=a.bag)
     if a.json:
@@ -355,8 +329,6 @@ def cmd_soak(a):
 
 
 def cmd_params(a):
-    from diver_follow.config_tables import check_file, render_yaml
-
     if a.check:
         check_file(a.check)
         print(f"{a.check}: every key valid")
