@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -84,10 +85,65 @@ def test_bench_peer_venv_lives_in_the_user_cache(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     venv = bench.bench_venv()
     assert venv == tmp_path / "cache" / "diver_follow" / "venv-bench"
-    root = Path(bench.__file__).resolve().parent.parent
+    root = Path(bench.__file__).resolve().parents[2]
     assert not venv.is_relative_to(root) and not venv.is_relative_to(sys.prefix)
     monkeypatch.setenv(bench.BENCH_VENV_ENV, str(tmp_path / "mine"))
     assert bench.bench_venv() == tmp_path / "mine"
+
+
+def _no_venv_making(calls):
+    """A stand-in for ``subprocess.run`` in bench: records every command; answers the
+    ``--scene`` child with a row for "ours" and no frames for the peers."""
+    import json
+    import subprocess
+
+    def run(cmd, *a, **k):
+        calls.append([str(c) for c in cmd])
+        if "--scene" in cmd:
+            ours = {"fps": 50.0, "wall_fps": 40.0, "hit_rate": 0.5, "hit_rate_all": 0.4,
+                    "acquire_s": 1.0, "frames": 10}
+            (Path(cmd[-1]) / "scene.json").write_text(json.dumps({"ours": ours,
+                                                                  "init_frame": None}))
+        return subprocess.CompletedProcess(cmd, 1, "", "not this venv")
+    return run
+
+
+def test_bench_peers_never_create_a_venv_at_run_time(monkeypatch, tmp_path, capsys):
+    """Without the set-up step the peers are skipped, with the command that sets them up;
+    nothing is created and pip is never run."""
+    from diver_follow.tools import bench
+
+    venv = tmp_path / "venv-bench"
+    monkeypatch.setenv(bench.BENCH_VENV_ENV, str(venv))
+    calls: list = []
+    monkeypatch.setattr(bench.subprocess, "run", _no_venv_making(calls))
+    out = bench.run_peers(quick=True)
+    assert not venv.exists()
+    assert not [c for c in calls if "venv" in c or "pip" in c], calls
+    assert "--peers-setup" in out["note"] and "--peers-setup" in capsys.readouterr().out
+    assert set(out["scenes"]) == set(bench.PEER_SCENES)
+    assert all(set(r) == {"ours", "init_frame"} for r in out["scenes"].values())
+
+
+def test_bench_peers_setup_makes_the_venv_with_the_main_versions(monkeypatch, tmp_path):
+    import numpy as np
+
+    from diver_follow.tools import bench
+
+    venv = tmp_path / "venv-bench"
+    monkeypatch.setenv(bench.BENCH_VENV_ENV, str(venv))
+    calls: list = []
+
+    def run(cmd, *a, **k):
+        calls.append([str(c) for c in cmd])
+        return bench.subprocess.CompletedProcess(cmd, 0, "", "")
+    monkeypatch.setattr(bench.subprocess, "run", run)
+    py, note = bench.setup_peer_venv()
+    assert py == venv / "bin" / "python" and str(venv) in note
+    assert calls[0][-3:] == ["-m", "venv", str(venv)]
+    assert calls[1][:4] == [str(py), "-m", "pip", "install"]
+    assert f"numpy=={np.__version__}" in calls[1]
+    assert any(c.startswith("opencv-contrib-python-headless==") for c in calls[1])
 
 
 def test_tools_write_under_out_of_the_current_directory(monkeypatch, tmp_path):

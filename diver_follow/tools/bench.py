@@ -10,7 +10,8 @@ One run measures and prints, as it goes:
    conversion + ``cv2.resize(INTER_AREA)``) and the ratio detector / floor;
 3. how the cost grows with ``num_angles``, ``anchors_x`` x ``anchors_y``, ``window_s`` and
    ``work_width``;
-4. peers: OpenCV's KCF, CSRT and MIL (contrib build, in a separate venv, ``bench_venv()``)
+4. peers: OpenCV's KCF, CSRT and MIL (contrib build, in a separate venv, ``bench_venv()``,
+   made only by ``diver-follow bench --peers-setup``; without it they are skipped)
    initialised on the ground-truth box, on the same generated scenes as our offline
    pipeline: frames/s and hit rate;
 5. end-to-end latency through the three DDS node processes, camera publish -> thrust.
@@ -591,38 +592,69 @@ def bench_venv() -> Path:
     return Path(os.environ.get(BENCH_VENV_ENV) or user_cache("venv-bench"))
 
 
-def ensure_bench_venv() -> tuple[Path | None, str]:
-    """The peers' venv (``bench_venv()``) with opencv-contrib-python-headless of the main
-    OpenCV's version. Returns (python or None, note)."""
-    BENCH_VENV = bench_venv()
+_CONTRIB = "opencv-contrib-python-headless"
 
+
+def _peer_wants() -> dict[str, str] | None:
+    """The peers' pins: numpy and opencv-contrib-python-headless at the main venv's numpy
+    and OpenCV versions (None: no pip-installed OpenCV to match)."""
     cv_ver = (_dist_version("opencv-python-headless") or _dist_version("opencv-python")
               or _dist_version("opencv-contrib-python-headless"))
     if cv_ver is None:
-        return None, "no pip-installed OpenCV in the main venv: cannot pick the contrib version"
-    py = BENCH_VENV / "bin" / "python"
-    want = {"numpy": np.__version__, "opencv-contrib-python-headless": cv_ver}
+        return None
+    return {"numpy": np.__version__, _CONTRIB: cv_ver}
+
+
+def _venv_matches(py: Path, want: dict[str, str]) -> bool:
     check = ("import json; from importlib import metadata as m; print(json.dumps({n: "
              "m.version(n) for n in %r}))" % list(want))
-    if py.exists():
-        r = subprocess.run([str(py), "-c", check], capture_output=True, text=True)
-        if r.returncode == 0 and json.loads(r.stdout) == want:
-            return py, f"opencv-contrib-python-headless {cv_ver} in {BENCH_VENV}"
-    else:
-        _say(f"   creating {BENCH_VENV} (first use) ...")
-        r = subprocess.run([sys.executable, "-m", "venv", str(BENCH_VENV)],
+    if not py.exists():
+        return False
+    r = subprocess.run([str(py), "-c", check], capture_output=True, text=True)
+    return r.returncode == 0 and json.loads(r.stdout) == want
+
+
+def peer_python() -> tuple[Path | None, str]:
+    """The python of the peers' venv (``bench_venv()``) if it holds ``_peer_wants()``;
+    else (None, why and how to set it up). Creates nothing."""
+    venv = bench_venv()
+    want = _peer_wants()
+    if want is None:
+        return None, "no pip-installed OpenCV in the main venv: cannot pick the contrib version"
+    py = venv / "bin" / "python"
+    if _venv_matches(py, want):
+        return py, f"opencv-contrib-python-headless {want[_CONTRIB]} in {venv}"
+    state = "is not set up" if not py.exists() else "does not match this venv's versions"
+    return None, (f"skipped: the peers' venv {venv} {state}; run "
+                  "'diver-follow bench --peers-setup' once (needs the network)")
+
+
+def setup_peer_venv() -> tuple[Path | None, str]:
+    """Create or update the peers' venv (``bench_venv()``) with ``_peer_wants()`` (pip,
+    network). The explicit opt-in step behind ``diver-follow bench --peers-setup``;
+    returns (python or None, note)."""
+    venv = bench_venv()
+    want = _peer_wants()
+    if want is None:
+        return None, "no pip-installed OpenCV in the main venv: cannot pick the contrib version"
+    py = venv / "bin" / "python"
+    note = f"opencv-contrib-python-headless {want[_CONTRIB]} in {venv}"
+    if _venv_matches(py, want):
+        return py, note
+    if not py.exists():
+        _say(f"   creating {venv} ...")
+        r = subprocess.run([sys.executable, "-m", "venv", str(venv)],
                            capture_output=True, text=True)
         if r.returncode != 0:
             return None, f"python -m venv failed: {r.stderr.strip()[-300:]}"
-    _say(f"   installing numpy=={want['numpy']} opencv-contrib-python-headless=={cv_ver} "
-         f"into {BENCH_VENV} ...")
+    _say("   installing " + " ".join(f"{k}=={v}" for k, v in want.items()) + f" into {venv} ...")
     r = subprocess.run([str(py), "-m", "pip", "install", "-q",
                         *(f"{k}=={v}" for k, v in want.items())],
                        capture_output=True, text=True)
     if r.returncode != 0:
-        return None, (f"pip install into {BENCH_VENV} failed (no network?): "
+        return None, (f"pip install into {venv} failed (no network?): "
                       + (r.stderr.strip().splitlines() or ["?"])[-1])
-    return py, f"opencv-contrib-python-headless {cv_ver} in {BENCH_VENV}"
+    return py, note
 
 
 def _ours(frames) -> dict:
@@ -666,7 +698,7 @@ def scene_job(scene: str, seconds: float, out_dir: Path) -> dict:
 
 
 def run_peers(quick: bool = False, names=PEERS) -> dict:
-    py, note = ensure_bench_venv()
+    py, note = peer_python()
     _say(f"   peers: {note}")
     seconds = 6.0 if quick else 15.0
     out: dict = {"note": note, "seconds": seconds, "scenes": {}}
@@ -1054,6 +1086,10 @@ def main(argv: list[str] | None = None) -> int:
         row = scene_job(argv[1], float(argv[2]), Path(argv[3]))
         Path(argv[3], "scene.json").write_text(json.dumps(row))
         return 0
+    if "--peers-setup" in argv:
+        py, note = setup_peer_venv()
+        _say(f"bench peers: {note}")
+        return 0 if py is not None else 1
     res = run_bench(quick="--quick" in argv, peers="--no-peers" not in argv,
                     latency="--no-latency" not in argv)
     if "--json" in argv:

@@ -22,7 +22,7 @@ from diver_follow.pipeline import core_values, load_node_params
 from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, build_reference,
                                   save_reference)
 from diver_follow.tools import dataset, separation
-from diver_follow.tools.bench import run_bench
+from diver_follow.tools.bench import run_bench, setup_peer_venv
 from diver_follow.tools.evaluate import (EvalError, evaluate, format_report, plot_error,
                                          read_ground_truth, read_track_csv, write_json)
 from diver_follow.tools.offline import detector_window, run_track
@@ -148,6 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.add_argument("--quick", action="store_true", help="fewer frames and sizes")
     s.add_argument("--no-peers", action="store_true")
+    s.add_argument("--peers-setup", action="store_true",
+                   help="create or update the peers' OpenCV-contrib venv in the user cache "
+                   "(pip, needs the network), then exit; without it the peers are skipped")
     s.add_argument("--no-latency", action="store_true")
     s.add_argument("--out", default=None, help="folder for the node logs (default out/bench)")
 
@@ -309,6 +312,10 @@ def cmd_demo(a):
 
 
 def cmd_bench(a):
+    if a.peers_setup:
+        py, note = setup_peer_venv()
+        print(f"bench peers: {note}")
+        return 0 if py is not None else 1
 
     # with --json the tables go to stderr, so stdout is the JSON alone
     with contextlib.redirect_stdout(sys.stderr) if a.json else contextlib.nullcontext():
