@@ -61,6 +61,8 @@ def draw_truth(canvas: np.ndarray, boxes) -> np.ndarray:
 
 def draw_track(canvas: np.ndarray, state: str, x: float, y: float,
                cov: np.ndarray | None = None, label: str = "") -> np.ndarray:
+    """Draw the estimate at (x, y) px in the state's colour, its 2-sigma ellipse from
+    ``cov`` (2x2, px^2) and ``state label`` text, on ``canvas`` (BGR, in place); returns it."""
     colours = {"tracking": (0, 255, 0), "lost": (0, 165, 255), "searching": (160, 160, 160)}
     col = colours.get(state, (255, 255, 255))
     if math.isfinite(x) and math.isfinite(y):

@@ -98,6 +98,8 @@ def _pct(v) -> str:
 
 
 def one_core_env(env: dict | None = None) -> dict:
+    """``env`` (default this process's) with every BLAS/OpenMP pool at one thread and
+    the source tree first on ``PYTHONPATH``: the environment of the measuring children."""
     env = dict(os.environ if env is None else env)
     for k in THREAD_VARS:
         env[k] = "1"
@@ -106,6 +108,7 @@ def one_core_env(env: dict | None = None) -> dict:
 
 
 def machine() -> dict:
+    """CPU model, core count, platform, Python version and the 1/5/15-min load average."""
     model = platform.processor() or "unknown"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -465,6 +468,7 @@ def core_bench(quick: bool = False) -> dict:
 
 
 def print_core(c: dict) -> None:
+    """Print tables 1-3 (and 1b-1d) of ``core_bench``'s result."""
     extra = sorted({k for p in c["per_size"] for k in p.get("extra_stages", ())})
     stages = list(STAGES) + extra
     rows = []
@@ -521,6 +525,7 @@ def print_core(c: dict) -> None:
 
 
 def run_core_subprocess(quick: bool) -> dict:
+    """``core_bench`` in a one-core child process (``one_core_env``); its result."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "core.json"
         cmd = [sys.executable, "-m", "diver_follow.tools.bench", "--core", str(out)]
@@ -698,6 +703,9 @@ def scene_job(scene: str, seconds: float, out_dir: Path) -> dict:
 
 
 def run_peers(quick: bool = False, names=PEERS) -> dict:
+    """Item 4: per ``PEER_SCENES`` scene, our offline pipeline and (if ``peer_python()``
+    finds the peers' venv) OpenCV's ``names`` trackers on the same frames; prints the table,
+    returns {note, seconds, scenes: {scene: row}, summary}. Creates no venv."""
     py, note = peer_python()
     _say(f"   peers: {note}")
     seconds = 6.0 if quick else 15.0
@@ -1004,6 +1012,8 @@ def _latency_stats(sent: dict[int, int], arrivals: dict[str, dict[int, tuple]],
 
 # ---------------------------------------------------------------------------- targets
 def check_targets(res: dict) -> list[dict]:
+    """The ``TARGETS`` met or not by ``res``: [{target, value, goal, met}] (met None when
+    the value is missing)."""
     out = []
 
     def add(name, value, target, ok):
@@ -1078,6 +1088,8 @@ def run_bench(quick: bool = False, peers: bool = True, latency: bool = True,
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m diver_follow.tools.bench [--quick] [--json] [--no-peers] [--no-latency]
+    [--peers-setup]``; ``--core`` and ``--scene`` are ``run_bench``'s own children."""
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--core":           # the one-core children of run_bench
         Path(argv[1]).write_text(json.dumps(core_bench(quick="--quick" in argv)))

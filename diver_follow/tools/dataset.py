@@ -57,6 +57,8 @@ class DatasetError(EvalError):
 
 @dataclass
 class Clip:
+    """One clip folder of ``discover_clips``: its footage, frame rate (fps) and where that
+    rate came from, and its MOTChallenge truth."""
     name: str
     folder: Path
     source: Path                 # the video file or the frames/ folder
@@ -341,8 +343,10 @@ def format_markdown(res: dict) -> str:
 
 
 def to_json(res: dict) -> str:
+    """``dataset_results``' result as JSON, without its private (``_``) keys."""
     return json.dumps({k: v for k, v in res.items() if not k.startswith("_")}, indent=2)
 
 
 def stderr_log(msg: str) -> None:
+    """A progress line on stderr (the ``log`` of ``dataset_results`` from the CLI)."""
     print(msg, file=sys.stderr, flush=True)

@@ -39,6 +39,8 @@ def default_bag() -> Path:
 
 
 def run_demo(a) -> int:
+    """``diver-follow demo`` on ``a.bag`` (default the shipped bags/pool) into ``a.out``;
+    prints the report, returns 0 when every node answered and exited cleanly, else 1."""
     bag = Path(a.bag) if a.bag else default_bag()
     out = Path(a.out or DEFAULT_OUT)
     env, rec_path = prepare_run(out, "outputs")
@@ -133,6 +135,9 @@ def _latency(sent, arr, after=None) -> dict | None:
 
 
 def report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall) -> int:
+    """Print the demo's report (counts, ``demo_report.analyse``, latency in ms, exit
+    codes); 0 if the spectra, track and thrust topics all carried messages and every node
+    exited cleanly, else 1."""
     print("\n=== diver-follow demo ===")
     print(f"replayed {bag}: " + ", ".join(f"{t} {n}" for t, n in stats.published.items())
           + f" messages in {wall:.1f} s")
@@ -161,4 +166,5 @@ def report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall) -> in
 
 
 def finite(v) -> bool:
+    """True for a number that is not None, NaN or infinite."""
     return v is not None and math.isfinite(v)

@@ -47,6 +47,9 @@ def recorded_tracks(rec_path) -> dict[int, wire.TrackMessage]:
 
 
 def rows_from_tracks(frame_stamps: list[float], tracks: dict[int, wire.TrackMessage]):
+    """Track-CSV rows (``offline.CSV_COLUMNS``), one per frame stamp (s), from the
+    recorded track messages keyed like ``recorded_tracks``; a frame without one is
+    ``searching``."""
     rows = []
     for i, s in enumerate(frame_stamps):
         t = tracks.get(_ns(s))
@@ -60,6 +63,7 @@ def rows_from_tracks(frame_stamps: list[float], tracks: dict[int, wire.TrackMess
 
 
 def best_spectra(rec_path):
+    """The recorded spectra message whose best candidate scored highest (decoded), or None."""
     best = None
     for _, msg in read_messages(rec_path, "/diver/spectra"):
         try:
@@ -75,6 +79,8 @@ def best_spectra(rec_path):
 
 
 def thrust_summary(rec_path) -> dict:
+    """Over the recorded /cmd_thrust: {n, all_finite, surge/heave/pitch/yaw: (min, max)}
+    (normalised units)."""
     vals = {"surge": [], "heave": [], "pitch": [], "yaw": []}
     for _, msg in read_messages(rec_path, "/cmd_thrust"):
         w = msg.wrench
@@ -91,6 +97,9 @@ def thrust_summary(rec_path) -> dict:
 
 
 def analyse(bag, rec_path, out_dir) -> dict:
+    """Score the recording ``rec_path`` against ``bag``'s ground truth and write
+    ``track.csv``, ``demo.png`` and ``demo.mp4`` into ``out_dir``; returns {lines (the
+    report), metrics (``evaluate.evaluate``), thrust (``thrust_summary``)}."""
     out_dir = Path(out_dir)
     truth = read_truth(bag)          # footage Frames: .stamp, .truth
     frame_stamps = [f.stamp for f in truth]

@@ -33,11 +33,13 @@ import numpy as np
 
 
 class EvalError(RuntimeError):
+    """A track or ground-truth file that cannot be read or scored; the message says why."""
     pass
 
 
 @dataclass
 class GTFrame:
+    """One frame's ground truth: diver boxes (x, y, w, h) and centres (x, y), px."""
     boxes: list  # [(x, y, w, h)]
     centres: list
 
@@ -51,6 +53,8 @@ def truth_frames(frames_truth) -> dict[int, GTFrame]:
 
 
 def read_ground_truth(path) -> dict[int, GTFrame]:
+    """Ground truth by 0-based frame index from a generator CSV or a MOTChallenge file
+    (see the module docstring); EvalError naming the file and line if it cannot be read."""
     p = Path(path)
     if not p.is_file():
         raise EvalError(f"{p}: ground-truth file not found")
@@ -99,6 +103,7 @@ def read_ground_truth(path) -> dict[int, GTFrame]:
 
 
 def read_track_csv(path) -> list[dict]:
+    """The rows of a track CSV (``offline.CSV_COLUMNS``) as dicts of strings."""
     p = Path(path)
     if not p.is_file():
         raise EvalError(f"{p}: track CSV not found")
@@ -139,6 +144,9 @@ def acquire_after_window(stamps, tracking, window_s: float, present=None) -> flo
 
 def evaluate(track_rows: list[dict], gt: dict[int, GTFrame], image_size=(768, 576),
              window_s: float = 1.5) -> dict:
+    """Score ``track_rows`` against ``gt`` (frames matched by index); the metrics of the
+    module docstring, in px, s and fractions (``image_size`` (w, h) px for the diagonal,
+    ``window_s`` s the detector's window). Keys starting with ``_`` are series for plots."""
     diag = math.hypot(*image_size)
     frames = [int(r["frame"]) for r in track_rows]
     stamps = np.array([_num(r["stamp"]) for r in track_rows])
@@ -206,10 +214,12 @@ def evaluate(track_rows: list[dict], gt: dict[int, GTFrame], image_size=(768, 57
 
 
 def public(res: dict) -> dict:
+    """``res`` without its private (``_``) keys."""
     return {k: v for k, v in res.items() if not k.startswith("_")}
 
 
 def format_report(res: dict) -> str:
+    """The metrics of ``evaluate`` as a few human-readable lines."""
     def f(v, unit="", pct=False):
         if v is None:
             return "n/a"
@@ -234,6 +244,7 @@ def format_report(res: dict) -> str:
 
 
 def write_json(res: dict, path=None) -> str:
+    """The public metrics as JSON text, also written to ``path`` if given."""
     text = json.dumps(public(res), indent=2)
     if path:
         Path(path).write_text(text + "\n")
@@ -241,6 +252,7 @@ def write_json(res: dict, path=None) -> str:
 
 
 def plot_error(res: dict, path):
+    """Plot the centre error (px) over time with the diver-in-view frames shaded, to ``path``."""
     import matplotlib  # deferred: heavy, and only a plot needs it
 
     matplotlib.use("Agg")

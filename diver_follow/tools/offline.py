@@ -30,6 +30,9 @@ CSV_COLUMNS = ("frame", "stamp", "state", "x", "y", "confidence", "direction")
 
 @dataclass
 class TrackRun:
+    """What ``run_frames`` produced: CSV rows, frame count, wall seconds, the first full
+    window's and first acquisition's stamps (s), the best spectra for the plot, the
+    detector's window (s) and kick band (Hz)."""
     rows: list = field(default_factory=list)
     frames: int = 0
     seconds: float = 0.0
@@ -96,6 +99,8 @@ def _fmt(v: float) -> str:
 
 def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, video=None,
               plot=None, progress=None, limit=None) -> TrackRun:
+    """``run_frames`` on footage (a bag, video or image folder, ``sources.open_source``);
+    writes the track CSV, video and plot where paths are given; returns the run."""
     src = open_source(source_path, fps=fps, topic=topic)
     total = None
     if src.kind == "bag":
@@ -166,6 +171,7 @@ def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
 
 
 def write_csv(path, rows):
+    """Write track rows with exactly ``CSV_COLUMNS`` to ``path`` (folders created)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as fh:

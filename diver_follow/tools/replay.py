@@ -61,6 +61,7 @@ def qos_from_offered(profiles) -> QoSProfile:
 
 @dataclass
 class PlayStats:
+    """Messages published per topic, loops played, wall and bag seconds."""
     published: dict
     loops: int = 0
     wall_s: float = 0.0
@@ -237,6 +238,8 @@ def start_line(player: BagPlayer) -> str:
 def replay_main(a) -> int:
     # Ctrl-C and SIGTERM only stop the player; the context stays valid until the end, so
     # no publish can fail on a context a signal shut down.
+    """``diver-follow replay``: play ``a.bag`` until it ends or Ctrl-C/SIGTERM; prints the
+    start line and the summary; 0 on a clean stop."""
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     player = None
     try:
@@ -260,6 +263,8 @@ def replay_main(a) -> int:
 
 
 def record_main(a) -> int:
+    """``diver-follow record``: record ``a.topics`` to the MCAP bag ``a.out`` until
+    Ctrl-C or ``a.duration`` s; prints the counts; 0 on a clean stop."""
     rclpy.init()
     probe = rclpy.create_node("bag_recorder_probe")
     types: dict[str, str] = {}

@@ -17,6 +17,7 @@ from diver_follow.tools.offline import detector_window, run_frames
 
 
 def score_bag(bag: Path, params=None) -> dict:
+    """``evaluate.evaluate`` of the offline pipeline on a bag against its /ground_truth."""
     truth = [f.truth for f in read_truth(bag)]
     frames = ((i, s, img) for i, (s, img, _) in enumerate(iter_images(bag)))
     run = run_frames(frames, params=params)
@@ -25,6 +26,8 @@ def score_bag(bag: Path, params=None) -> dict:
 
 def score_scene(name: str, seconds: float, seed: int = 2, fps: float = 10.0,
                 params=None) -> dict:
+    """``evaluate.evaluate`` of the offline pipeline on a freshly rendered SYNTHETIC scene
+    (``seconds`` long at ``fps``, ``seed``) against the generator's truth."""
     truth = []
 
     def frames():
@@ -43,6 +46,8 @@ def _cell(v, pct=False, unit=""):
 
 
 def results_table(seconds: float = 20.0, as_json: bool = False, params=None) -> str:
+    """Every shipped bag and every scene type scored: a Markdown table, or JSON with
+    ``as_json``."""
     rows = []
     for bag in sorted(p for p in share_file("bags").iterdir() if p.is_dir()):
         rows.append((f"bag {bag.name}", score_bag(bag, params)))

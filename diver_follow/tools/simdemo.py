@@ -140,6 +140,8 @@ class SimWatcher:
 
 
 def run_sim_demo(a) -> int:
+    """``diver-follow demo --sim``: detector, tracker, servo and sim as four processes for
+    ``a.duration`` sim seconds (default 30) into ``a.out``; prints the report; 0 on success."""
     out = Path(a.out or DEFAULT_OUT)
     duration = a.duration or 30.0
     env, rec_path = prepare_run(out, "sim_outputs")
@@ -205,6 +207,8 @@ def write_plot_and_csv(out: Path, rec_path: Path, best) -> tuple[Path, Path]:
 
 
 def report(out, rec_path, counts, codes, watcher=None) -> int:
+    """Print the closed-loop report (counts, how well the diver stayed in view, thrust,
+    what was written); 0 if the nodes answered and exited cleanly, else 1."""
     print("\n=== diver-follow demo --sim ===")
     for t in list(SIM_TOPICS) + ["/diver/spectra"]:
         note = " (counted, not recorded)" if t == "/diver/spectra" else ""

@@ -211,6 +211,7 @@ def run_soak(bag_seconds: float = 3600.0, bag: str | Path | None = None,
 
 
 def format_report(res: dict) -> str:
+    """``run_soak``'s result as the printed report (memory in MiB)."""
     mib = 1 / 1024
     return "\n".join([
         f"soak on {res['bag']} (SYNTHETIC footage, looped)",

@@ -26,6 +26,8 @@ class SourceError(RuntimeError):
 
 @dataclass
 class Source:
+    """Footage to read frames from: its path, kind (bag, video, images), nominal fps and
+    the bag's camera topic."""
     path: Path
     kind: str              # "bag" | "video" | "images"
     fps: float | None      # nominal rate where the source has one
@@ -80,6 +82,8 @@ class Source:
 
 
 def open_source(path: str | Path, fps: float | None = None, topic: str | None = None) -> Source:
+    """The ``Source`` at ``path`` (a rosbag2 folder, a video file or an image folder);
+    ``fps`` (Hz) stamps frames without a rate of their own. SourceError if unusable."""
     p = Path(path)
     if not p.exists():
         raise SourceError(f"{p}: no such file or folder")
@@ -149,6 +153,7 @@ def boxes_for(truth: dict | None, index: int, stamp: float) -> list | None:
 
 
 def to_luminance(img: np.ndarray) -> np.ndarray:
+    """A BGR or grey uint8 frame as grey uint8 (grey is returned as is)."""
     if img.ndim == 2:
         return img
     return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)

@@ -12,6 +12,9 @@ from diver_follow.footage import Frame, get_scene, render_scene, write_truth_csv
 
 
 def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool = False) -> int:
+    """Render ``scene`` (``seed``, ``fps`` Hz, ``duration`` s or the scene's own) to ``out``:
+    a bag folder (truth on /ground_truth), an .mp4/.avi (truth in ``<out>.gt.csv``) or,
+    with ``images``, PNG frames plus ``ground_truth.csv``. Returns the frame count."""
     get_scene(scene)  # a clear error for an unknown scene name, before any work
     out = Path(out)
     frames = render_scene(scene, seed=seed, fps=fps, duration=duration)
