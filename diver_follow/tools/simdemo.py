@@ -208,7 +208,8 @@ def write_plot_and_csv(out: Path, rec_path: Path, best) -> tuple[Path, Path]:
 
 def report(out, rec_path, counts, codes, watcher=None) -> int:
     """Print the closed-loop report (counts, how well the diver stayed in view, thrust,
-    what was written); 0 if the nodes answered and exited cleanly, else 1."""
+    what was written); 0 if the spectra, track, thrust and truth topics all carried
+messages, else 1."""
     print("\n=== diver-follow demo --sim ===")
     for t in list(SIM_TOPICS) + ["/diver/spectra"]:
         note = " (counted, not recorded)" if t == "/diver/spectra" else ""
