@@ -48,8 +48,8 @@ def test_dev_run_reinstalls_only_when_sources_change(tmp_path):
 
     assert run() == 1, "a fresh venv gets the package"
     assert run() == 1, "nothing changed: no reinstall"
-    (tree / "diver_follow" / "cli.py").write_text(
-        (tree / "diver_follow" / "cli.py").read_text() + "\n# changed\n")
+    (tree / "diver_follow" / "tools" / "cli.py").write_text(
+        (tree / "diver_follow" / "tools" / "cli.py").read_text() + "\n# changed\n")
     assert run() == 2, "a source changed: reinstalled"
     assert run() == 2
     (tree / "config" / "extra.yaml").write_text("a: 1\n")

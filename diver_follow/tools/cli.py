@@ -31,8 +31,6 @@ from diver_follow.tools.sources import (SourceError, open_source, to_luminance,
                                         truth_candidates, truth_file)
 from diver_follow.tools.synth_out import write_synth
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def _roi(text: str):
     try:
