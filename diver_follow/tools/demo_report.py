@@ -6,12 +6,17 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from diver_follow import wire
 from diver_follow.bags import iter_images, open_bag, read_truth
-from diver_follow.evaluate import evaluate, format_report
-from diver_follow.offline import TrackRun, write_csv, write_plot
+from diver_follow.draw import draw_track, draw_truth
+from diver_follow.params import build_config
+from diver_follow.pipeline import core_values, load_node_params
+from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+from diver_follow.tools.evaluate import evaluate, format_report, truth_frames
+from diver_follow.tools.offline import TrackRun, detector_window, write_csv, write_plot
 
 
 def read_messages(path, topic):
@@ -42,6 +47,9 @@ def recorded_tracks(rec_path) -> dict[int, wire.TrackMessage]:
 
 
 def rows_from_tracks(frame_stamps: list[float], tracks: dict[int, wire.TrackMessage]):
+    """Track-CSV rows (``offline.CSV_COLUMNS``), one per frame stamp (s), from the
+    recorded track messages keyed like ``recorded_tracks``; a frame without one is
+    ``searching``."""
     rows = []
     for i, s in enumerate(frame_stamps):
         t = tracks.get(_ns(s))
@@ -55,6 +63,7 @@ def rows_from_tracks(frame_stamps: list[float], tracks: dict[int, wire.TrackMess
 
 
 def best_spectra(rec_path):
+    """The recorded spectra message whose best candidate scored highest (decoded), or None."""
     best = None
     for _, msg in read_messages(rec_path, "/diver/spectra"):
         try:
@@ -70,6 +79,8 @@ def best_spectra(rec_path):
 
 
 def thrust_summary(rec_path) -> dict:
+    """Over the recorded /cmd_thrust: {n, all_finite, surge/heave/pitch/yaw: (min, max)}
+    (normalised units)."""
     vals = {"surge": [], "heave": [], "pitch": [], "yaw": []}
     for _, msg in read_messages(rec_path, "/cmd_thrust"):
         w = msg.wrench
@@ -86,15 +97,16 @@ def thrust_summary(rec_path) -> dict:
 
 
 def analyse(bag, rec_path, out_dir) -> dict:
+    """Score the recording ``rec_path`` against ``bag``'s ground truth and write
+    ``track.csv``, ``demo.png`` and ``demo.mp4`` into ``out_dir``; returns {lines (the
+    report), metrics (``evaluate.evaluate``), thrust (``thrust_summary``)}."""
     out_dir = Path(out_dir)
     truth = read_truth(bag)          # footage Frames: .stamp, .truth
     frame_stamps = [f.stamp for f in truth]
     tracks = recorded_tracks(rec_path)
     rows = rows_from_tracks(frame_stamps, tracks)
-    gt = {i: _gt_frame(f.truth) for i, f in enumerate(truth)}
-    from diver_follow.cli import _detector_window
-
-    res = evaluate(rows, gt, window_s=_detector_window(None))
+    gt = truth_frames([f.truth for f in truth])
+    res = evaluate(rows, gt, window_s=detector_window(None))
     t0 = frame_stamps[0] if frame_stamps else 0.0
     acq = next((float(r["stamp"]) - t0 for r in rows if r["state"] == "tracking"), None)
     lines = ["acquired at " + (f"t = {acq:.2f} s (bag time from the first frame)"
@@ -130,18 +142,8 @@ def _frame_of(stamps, s):
     return int(np.argmin(np.abs(np.asarray(stamps) - s)))
 
 
-def _gt_frame(truth):
-    from diver_follow.evaluate import GTFrame
-
-    return GTFrame([tuple(d.box) for d in truth.divers], [tuple(d.centre) for d in truth.divers])
-
-
 def kick_band(params) -> tuple[float, float]:
     """(low, high) Hz of the detector's kick band under the parameter file ``params``."""
-    from diver_follow.params import build_config
-    from diver_follow.pipeline import core_values, load_node_params
-    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
-
     cfg = build_config(DetectorConfig, DETECTOR_PARAMS,
                        core_values(load_node_params(params, "detector"), DETECTOR_PARAMS))
     return cfg.band_lo_hz, cfg.band_hi_hz
@@ -150,10 +152,6 @@ def kick_band(params) -> tuple[float, float]:
 def _video(bag, tracks, path, truth=None):
     """The bag's frames with the recorded track and (``truth``: stamp key -> boxes) the
     true boxes drawn, as mp4."""
-    import cv2
-
-    from diver_follow.draw import draw_track, draw_truth
-
     writer = None
     try:
         for stamp, img, _ in iter_images(bag):

@@ -7,10 +7,14 @@ from pathlib import Path
 
 import cv2
 
+from diver_follow.bags import write_scene_bag
+from diver_follow.footage import Frame, get_scene, render_scene, write_truth_csv
+
 
 def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool = False) -> int:
-    from diver_follow.footage import Frame, get_scene, render_scene, write_truth_csv
-
+    """Render ``scene`` (``seed``, ``fps`` Hz, ``duration`` s or the scene's own) to ``out``:
+    a bag folder (truth on /ground_truth), an .mp4/.avi (truth in ``<out>.gt.csv``) or,
+    with ``images``, PNG frames plus ``ground_truth.csv``. Returns the frame count."""
     get_scene(scene)  # a clear error for an unknown scene name, before any work
     out = Path(out)
     frames = render_scene(scene, seed=seed, fps=fps, duration=duration)
@@ -38,7 +42,5 @@ def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool =
             writer.release()
         write_truth_csv(out.with_suffix(".gt.csv"), kept)
         return len(kept)
-    from diver_follow.bags import write_scene_bag
-
     counts = write_scene_bag(out, frames, scene=scene, seed=seed)
     return max(counts.values()) if counts else 0

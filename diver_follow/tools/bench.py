@@ -10,7 +10,8 @@ One run measures and prints, as it goes:
    conversion + ``cv2.resize(INTER_AREA)``) and the ratio detector / floor;
 3. how the cost grows with ``num_angles``, ``anchors_x`` x ``anchors_y``, ``window_s`` and
    ``work_width``;
-4. peers: OpenCV's KCF, CSRT and MIL (contrib build, in a separate venv, ``bench_venv()``)
+4. peers: OpenCV's KCF, CSRT and MIL (contrib build, in a separate venv, ``bench_venv()``,
+   made only by ``diver-follow bench --peers-setup``; without it they are skipped)
    initialised on the ground-truth box, on the same generated scenes as our offline
    pipeline: frames/s and hit rate;
 5. end-to-end latency through the three DDS node processes, camera publish -> thrust.
@@ -23,18 +24,40 @@ as a JSON-able dict (``diver-follow bench --json``).
 
 from __future__ import annotations
 
+import cProfile
+import importlib
 import json
 import math
 import os
 import platform
+import pstats
+import resource
 import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from importlib import metadata
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+import cv2
+import numpy as np
+
+from diver_follow import image as im
+from diver_follow import wire
+from diver_follow.control import Estimate, ServoController, default_config
+from diver_follow.footage import render_scene
+from diver_follow.image import to_luminance
+from diver_follow.pipeline import candidates_from_spectra
+from diver_follow.spectra import DetectorConfig, DirectionalDetector
+from diver_follow.tools.evaluate import evaluate, truth_frames
+from diver_follow.tools.nodeprocs import CAMERA, ros_env, start_nodes, stop_nodes, wait_for
+from diver_follow.tools.offline import run_frames
+from diver_follow.tools.outputs import out_dir, user_cache
+from diver_follow.tracking import Candidate, DiverTracker
+
+ROOT = Path(__file__).resolve().parents[2]
 BENCH_VENV_ENV = "DIVER_FOLLOW_BENCH_VENV"
 SIZES = ((320, 240), (640, 480), (768, 576), (1280, 720))
 QUICK_SIZES = ((320, 240), (768, 576))
@@ -75,6 +98,8 @@ def _pct(v) -> str:
 
 
 def one_core_env(env: dict | None = None) -> dict:
+    """``env`` (default this process's) with every BLAS/OpenMP pool at one thread and
+    the source tree first on ``PYTHONPATH``: the environment of the measuring children."""
     env = dict(os.environ if env is None else env)
     for k in THREAD_VARS:
         env[k] = "1"
@@ -83,6 +108,7 @@ def one_core_env(env: dict | None = None) -> dict:
 
 
 def machine() -> dict:
+    """CPU model, core count, platform, Python version and the 1/5/15-min load average."""
     model = platform.processor() or "unknown"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -107,8 +133,6 @@ def _proc_kb(key: str) -> float:
                 return float(line.split()[1])
     except OSError:
         pass
-    import resource
-
     return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
@@ -134,23 +158,17 @@ class _Msg:
 
 
 def _frames(size, n: int, scene: str = "pool_across"):
-    from diver_follow.footage import render_scene
-
     return [f.image for f in render_scene(scene, seed=0, fps=10.0, duration=n / 10.0,
                                           size=tuple(size))]
 
 
 def _messages(bgr_frames, encoding: str):
-    import cv2
-
     if encoding == "mono8":
         return [_Msg(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY), "mono8") for f in bgr_frames]
     return [_Msg(f, "bgr8") for f in bgr_frames]
 
 
 def _stats(samples) -> dict:
-    import numpy as np
-
     a = np.asarray(samples, float) * 1e3
     return {"mean_ms": float(a.mean()), "median_ms": float(np.median(a)),
             "p99_ms": float(np.percentile(a, 99))}
@@ -160,14 +178,6 @@ def measure_pipeline(msgs, cfg=None, frames: int = 100, fps: float = 10.0,
                      skip: int = 5) -> dict:
     """Feed messages (looped) through to_luminance -> detector -> candidates -> tracker ->
     servo; median ms per stage over ``frames`` frames after the first full window."""
-    import numpy as np
-
-    from diver_follow.control import Estimate, ServoController, default_config
-    from diver_follow.image import to_luminance
-    from diver_follow.pipeline import candidates_from_spectra
-    from diver_follow.spectra import DetectorConfig, DirectionalDetector
-    from diver_follow.tracking import DiverTracker
-
     det = DirectionalDetector(cfg or DetectorConfig())
     trk = DiverTracker()
     servo = ServoController(default_config(enabled_at_start=True))
@@ -247,9 +257,6 @@ def measure_pipeline(msgs, cfg=None, frames: int = 100, fps: float = 10.0,
 def measure_floor(msgs, work_width: int, frames: int = 100) -> dict:
     """What no implementation can skip: the frame's bytes as an array, colour -> grey,
     cv2.resize(INTER_AREA) to the working size (process CPU time, medians; wall beside)."""
-    import cv2
-    import numpy as np
-
     w, h = msgs[0].width, msgs[0].height
     ww = int(work_width)
     wh = max(1, int(round(h * ww / w)))
@@ -286,11 +293,6 @@ def measure_floor(msgs, work_width: int, frames: int = 100) -> dict:
 def measure_tracker_servo(steps: int = 300, n_cand: int = 3) -> dict:
     """``DiverTracker.step`` with ``n_cand`` candidates (one a consistent diver, the rest
     clutter) and ``ServoController.update`` on a tracking estimate, isolated."""
-    import numpy as np
-
-    from diver_follow.control import Estimate, ServoController, default_config
-    from diver_follow.tracking import Candidate, DiverTracker
-
     rng = np.random.default_rng(0)
     freqs = np.arange(1, 11) * 0.5
     spec = np.exp(-0.5 * ((freqs - 1.5) / 0.4) ** 2) + 0.05
@@ -324,19 +326,12 @@ def measure_wire(bgr_frames, frames: int = 50) -> dict | None:
     """What a node adds around the core, per message (rclpy serialisation of the Image,
     ``image.luminance_of`` on the deserialised message, ``wire.encode_spectra`` +
     serialisation, deserialisation + ``wire.decode_spectra`` in the tracker)."""
-    try:
+    try:  # deferred and optional: the core bench runs without ROS
         from rclpy.serialization import deserialize_message, serialize_message
         from sensor_msgs.msg import Image, PointCloud2
         from std_msgs.msg import Header
     except ImportError as exc:
         return {"error": f"rclpy not importable: {exc}"}
-    import cv2
-    import numpy as np
-
-    from diver_follow import image as im
-    from diver_follow import wire
-    from diver_follow.spectra import DirectionalDetector
-
     msgs = []
     for f in bgr_frames:
         m = Image()
@@ -383,12 +378,6 @@ def measure_wire(bgr_frames, frames: int = 50) -> dict | None:
 def profile_detector(msgs, frames: int = 40, top: int = 10) -> dict:
     """cProfile of to_luminance + DirectionalDetector.process: the functions with the most
     own time, ms per frame (profiler overhead included)."""
-    import cProfile
-    import pstats
-
-    from diver_follow.image import to_luminance
-    from diver_follow.spectra import DirectionalDetector
-
     det = DirectionalDetector()
     i = 0
     while det.process(to_luminance(msgs[i % len(msgs)]), 100.0 + i / 10.0) is None:
@@ -431,10 +420,6 @@ def profile_detector(msgs, frames: int = 40, top: int = 10) -> dict:
 
 def core_bench(quick: bool = False) -> dict:
     """Items 1-3 (run inside the one-core subprocess)."""
-    import cv2
-
-    from diver_follow.spectra import DetectorConfig
-
     cv2.setNumThreads(1)
     sizes = QUICK_SIZES if quick else SIZES
     n_render, n_meas = (24, 30) if quick else (60, 150)
@@ -478,13 +463,12 @@ def core_bench(quick: bool = False) -> dict:
     out["wire"] = measure_wire(frames[ref], frames=15 if quick else 60)
     out["profile"] = profile_detector(msgs, frames=10 if quick else 60)
     out["peak_rss_mb"] = _proc_kb("VmHWM") / 1024.0
-    import resource
-
     out["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
 
 def print_core(c: dict) -> None:
+    """Print tables 1-3 (and 1b-1d) of ``core_bench``'s result."""
     extra = sorted({k for p in c["per_size"] for k in p.get("extra_stages", ())})
     stages = list(STAGES) + extra
     rows = []
@@ -541,9 +525,10 @@ def print_core(c: dict) -> None:
 
 
 def run_core_subprocess(quick: bool) -> dict:
+    """``core_bench`` in a one-core child process (``one_core_env``); its result."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "core.json"
-        cmd = [sys.executable, "-m", "diver_follow.bench", "--core", str(out)]
+        cmd = [sys.executable, "-m", "diver_follow.tools.bench", "--core", str(out)]
         if quick:
             cmd.append("--quick")
         subprocess.run(cmd, env=one_core_env(), check=True)
@@ -599,8 +584,6 @@ print(json.dumps(out))
 
 
 def _dist_version(name: str) -> str | None:
-    from importlib import metadata
-
     try:
         return metadata.version(name)
     except metadata.PackageNotFoundError:
@@ -611,55 +594,76 @@ def bench_venv() -> Path:
     """The peers' venv (opencv-contrib): ``$DIVER_FOLLOW_BENCH_VENV``, else
     ``~/.cache/diver_follow/venv-bench`` (``outputs.user_cache``); never in the checkout
     or an installed package."""
-    from diver_follow.outputs import user_cache
-
     return Path(os.environ.get(BENCH_VENV_ENV) or user_cache("venv-bench"))
 
 
-def ensure_bench_venv() -> tuple[Path | None, str]:
-    """The peers' venv (``bench_venv()``) with opencv-contrib-python-headless of the main
-    OpenCV's version. Returns (python or None, note)."""
-    import numpy as np
+_CONTRIB = "opencv-contrib-python-headless"
 
-    BENCH_VENV = bench_venv()
 
+def _peer_wants() -> dict[str, str] | None:
+    """The peers' pins: numpy and opencv-contrib-python-headless at the main venv's numpy
+    and OpenCV versions (None: no pip-installed OpenCV to match)."""
     cv_ver = (_dist_version("opencv-python-headless") or _dist_version("opencv-python")
               or _dist_version("opencv-contrib-python-headless"))
     if cv_ver is None:
-        return None, "no pip-installed OpenCV in the main venv: cannot pick the contrib version"
-    py = BENCH_VENV / "bin" / "python"
-    want = {"numpy": np.__version__, "opencv-contrib-python-headless": cv_ver}
+        return None
+    return {"numpy": np.__version__, _CONTRIB: cv_ver}
+
+
+def _venv_matches(py: Path, want: dict[str, str]) -> bool:
     check = ("import json; from importlib import metadata as m; print(json.dumps({n: "
              "m.version(n) for n in %r}))" % list(want))
-    if py.exists():
-        r = subprocess.run([str(py), "-c", check], capture_output=True, text=True)
-        if r.returncode == 0 and json.loads(r.stdout) == want:
-            return py, f"opencv-contrib-python-headless {cv_ver} in {BENCH_VENV}"
-    else:
-        _say(f"   creating {BENCH_VENV} (first use) ...")
-        r = subprocess.run([sys.executable, "-m", "venv", str(BENCH_VENV)],
+    if not py.exists():
+        return False
+    r = subprocess.run([str(py), "-c", check], capture_output=True, text=True)
+    return r.returncode == 0 and json.loads(r.stdout) == want
+
+
+def peer_python() -> tuple[Path | None, str]:
+    """The python of the peers' venv (``bench_venv()``) if it holds ``_peer_wants()``;
+    else (None, why and how to set it up). Creates nothing."""
+    venv = bench_venv()
+    want = _peer_wants()
+    if want is None:
+        return None, "no pip-installed OpenCV in the main venv: cannot pick the contrib version"
+    py = venv / "bin" / "python"
+    if _venv_matches(py, want):
+        return py, f"opencv-contrib-python-headless {want[_CONTRIB]} in {venv}"
+    state = "is not set up" if not py.exists() else "does not match this venv's versions"
+    return None, (f"skipped: the peers' venv {venv} {state}; run "
+                  "'diver-follow bench --peers-setup' once (needs the network)")
+
+
+def setup_peer_venv() -> tuple[Path | None, str]:
+    """Create or update the peers' venv (``bench_venv()``) with ``_peer_wants()`` (pip,
+    network). The explicit opt-in step behind ``diver-follow bench --peers-setup``;
+    returns (python or None, note)."""
+    venv = bench_venv()
+    want = _peer_wants()
+    if want is None:
+        return None, "no pip-installed OpenCV in the main venv: cannot pick the contrib version"
+    py = venv / "bin" / "python"
+    note = f"opencv-contrib-python-headless {want[_CONTRIB]} in {venv}"
+    if _venv_matches(py, want):
+        return py, note
+    if not py.exists():
+        _say(f"   creating {venv} ...")
+        r = subprocess.run([sys.executable, "-m", "venv", str(venv)],
                            capture_output=True, text=True)
         if r.returncode != 0:
             return None, f"python -m venv failed: {r.stderr.strip()[-300:]}"
-    _say(f"   installing numpy=={want['numpy']} opencv-contrib-python-headless=={cv_ver} "
-         f"into {BENCH_VENV} ...")
+    _say("   installing " + " ".join(f"{k}=={v}" for k, v in want.items()) + f" into {venv} ...")
     r = subprocess.run([str(py), "-m", "pip", "install", "-q",
                         *(f"{k}=={v}" for k, v in want.items())],
                        capture_output=True, text=True)
     if r.returncode != 0:
-        return None, (f"pip install into {BENCH_VENV} failed (no network?): "
+        return None, (f"pip install into {venv} failed (no network?): "
                       + (r.stderr.strip().splitlines() or ["?"])[-1])
-    return py, f"opencv-contrib-python-headless {cv_ver} in {BENCH_VENV}"
+    return py, note
 
 
 def _ours(frames) -> dict:
-    import numpy as np
-
-    from diver_follow.evaluate import evaluate
-    from diver_follow.offline import run_frames
-    from diver_follow.results import _gt
-
-    gt = _gt([f.truth for f in frames])
+    gt = truth_frames([f.truth for f in frames])
     c0 = time.process_time()
     run = run_frames(((f.index, f.stamp, f.image) for f in frames))
     cpu_s = time.process_time() - c0
@@ -682,11 +686,6 @@ def _ours(frames) -> dict:
 def scene_job(scene: str, seconds: float, out_dir: Path) -> dict:
     """Render one scene, run our offline pipeline on it, write the frames and true boxes
     to ``out_dir/frames.npz`` for the peers (run in the one-core subprocess)."""
-    import cv2
-    import numpy as np
-
-    from diver_follow.footage import render_scene
-
     cv2.setNumThreads(1)
     frames = list(render_scene(scene, seed=0, fps=10.0, duration=seconds))
     row: dict = {"ours": _ours(frames)}
@@ -704,16 +703,17 @@ def scene_job(scene: str, seconds: float, out_dir: Path) -> dict:
 
 
 def run_peers(quick: bool = False, names=PEERS) -> dict:
-    import numpy as np
-
-    py, note = ensure_bench_venv()
+    """Item 4: per ``PEER_SCENES`` scene, our offline pipeline and (if ``peer_python()``
+    finds the peers' venv) OpenCV's ``names`` trackers on the same frames; prints the table,
+    returns {note, seconds, scenes: {scene: row}, summary}. Creates no venv."""
+    py, note = peer_python()
     _say(f"   peers: {note}")
     seconds = 6.0 if quick else 15.0
     out: dict = {"note": note, "seconds": seconds, "scenes": {}}
     for scene in PEER_SCENES:
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
-            subprocess.run([sys.executable, "-m", "diver_follow.bench", "--scene", scene,
+            subprocess.run([sys.executable, "-m", "diver_follow.tools.bench", "--scene", scene,
                             str(seconds), str(tmp)], env=one_core_env(), check=True)
             row = json.loads((tmp / "scene.json").read_text())
             npz = tmp / "frames.npz"
@@ -789,12 +789,6 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
     delivery = command received - written, callback = callback - received). The detector's
     core time (its /diagnostics ``core_ms_median``) is reported beside, and subtracted in
     ``minus_core``. The node logs go to ``out`` (default ``./out/bench``)."""
-    import threading
-
-    from diver_follow.outputs import out_dir
-
-    from diver_follow.demo import ros_env, start_nodes, stop_nodes, wait_for
-
     seconds = seconds or (6.0 if quick else 15.0)
     env = ros_env()
     env["ROS_DOMAIN_ID"] = str(domain_id)
@@ -805,13 +799,13 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
     for k in ("RMW_IMPLEMENTATION", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DOMAIN_ID",
               "ROS_AUTOMATIC_DISCOVERY_RANGE"):
         os.environ[k] = env[k]
+    # deferred: rclpy fixes the RMW from os.environ (set just above) when first imported,
+    # and the rest of the bench runs without ROS
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
-
-    from rclpy.executors import SingleThreadedExecutor
-
-    from diver_follow.demo import CAMERA
 
     topics = {"/diver/spectra": "sensor_msgs.msg.PointCloud2",
               "/diver/track": "diagnostic_msgs.msg.DiagnosticArray",
@@ -844,10 +838,6 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
                                                      int(info["received_timestamp"]), now))
             return cb
 
-        import importlib
-
-        from diagnostic_msgs.msg import DiagnosticArray
-
         diag: dict[str, dict] = {}
 
         def on_diag(msg):
@@ -859,11 +849,11 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             node.create_subscription(getattr(importlib.import_module(mod), cls), t, hook(t),
                                      sub_qos, raw=True)
         msgs = []
-        for im in imgs:
+        for frame in imgs:
             m = Image()
-            m.height, m.width = im.shape[:2]
-            m.encoding, m.is_bigendian, m.step = "bgr8", 0, im.shape[1] * 3
-            m.data = im.tobytes()
+            m.height, m.width = frame.shape[:2]
+            m.encoding, m.is_bigendian, m.step = "bgr8", 0, frame.shape[1] * 3
+            m.data = frame.tobytes()
             m.header.frame_id = "camera"
             msgs.append(m)
         procs = start_nodes(env, log_dir, extra={"servo": ["-p", "enabled_at_start:=true"]},
@@ -994,8 +984,6 @@ def _latency_stats(sent: dict[int, int], arrivals: dict[str, dict[int, tuple]],
                    rate: float) -> dict:
     """``sent``: stamp -> publish time (ns); ``arrivals``: topic -> stamp -> (DDS source
     timestamp, DDS reception timestamp, callback time), ns. See ``run_latency``."""
-    import numpy as np
-
     def st(values):
         a = np.asarray(values, float)
         return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
@@ -1024,6 +1012,8 @@ def _latency_stats(sent: dict[int, int], arrivals: dict[str, dict[int, tuple]],
 
 # ---------------------------------------------------------------------------- targets
 def check_targets(res: dict) -> list[dict]:
+    """The ``TARGETS`` met or not by ``res``: [{target, value, goal, met}] (met None when
+    the value is missing)."""
     out = []
 
     def add(name, value, target, ok):
@@ -1098,6 +1088,8 @@ def run_bench(quick: bool = False, peers: bool = True, latency: bool = True,
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m diver_follow.tools.bench [--quick] [--json] [--no-peers] [--no-latency]
+    [--peers-setup]``; ``--core`` and ``--scene`` are ``run_bench``'s own children."""
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--core":           # the one-core children of run_bench
         Path(argv[1]).write_text(json.dumps(core_bench(quick="--quick" in argv)))
@@ -1106,6 +1098,10 @@ def main(argv: list[str] | None = None) -> int:
         row = scene_job(argv[1], float(argv[2]), Path(argv[3]))
         Path(argv[3], "scene.json").write_text(json.dumps(row))
         return 0
+    if "--peers-setup" in argv:
+        py, note = setup_peer_venv()
+        _say(f"bench peers: {note}")
+        return 0 if py is not None else 1
     res = run_bench(quick="--quick" in argv, peers="--no-peers" not in argv,
                     latency="--no-latency" not in argv)
     if "--json" in argv:

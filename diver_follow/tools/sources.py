@@ -13,6 +13,9 @@ from typing import Iterator
 import cv2
 import numpy as np
 
+from diver_follow.bags import BagError, iter_images, read_truth
+from diver_follow.tools.evaluate import EvalError, read_ground_truth
+
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
 
@@ -23,6 +26,8 @@ class SourceError(RuntimeError):
 
 @dataclass
 class Source:
+    """Footage to read frames from: its path, kind (bag, video, images), nominal fps and
+    the bag's camera topic."""
     path: Path
     kind: str              # "bag" | "video" | "images"
     fps: float | None      # nominal rate where the source has one
@@ -36,8 +41,6 @@ class Source:
         return self._image_frames()
 
     def _bag_frames(self):
-        from diver_follow.bags import BagError, iter_images
-
         try:
             for i, (stamp, img, _enc) in enumerate(iter_images(self.path, self.topic)):
                 yield i, float(stamp), img
@@ -79,6 +82,8 @@ class Source:
 
 
 def open_source(path: str | Path, fps: float | None = None, topic: str | None = None) -> Source:
+    """The ``Source`` at ``path`` (a rosbag2 folder, a video file or an image folder);
+    ``fps`` (Hz) stamps frames without a rate of their own. SourceError if unusable."""
     p = Path(path)
     if not p.exists():
         raise SourceError(f"{p}: no such file or folder")
@@ -123,8 +128,6 @@ def truth_boxes(src: Source) -> dict | None:
     h), ...]}`` (a bag by header stamp in whole microseconds, other footage by frame
     index), or None when the source has no truth."""
     if src.kind == "bag":
-        from diver_follow.bags import BagError, read_truth
-
         try:
             frames = read_truth(src.path)
         except BagError:
@@ -134,8 +137,6 @@ def truth_boxes(src: Source) -> dict | None:
     path = truth_file(src)
     if path is None:
         return None
-    from diver_follow.evaluate import EvalError, read_ground_truth
-
     try:
         gt = read_ground_truth(path)
     except EvalError:
@@ -152,6 +153,7 @@ def boxes_for(truth: dict | None, index: int, stamp: float) -> list | None:
 
 
 def to_luminance(img: np.ndarray) -> np.ndarray:
+    """A BGR or grey uint8 frame as grey uint8 (grey is returned as is)."""
     if img.ndim == 2:
         return img
     return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
