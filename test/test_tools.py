@@ -223,3 +223,18 @@ def test_truth_boxes_of_every_source_kind(clips):
         i, stamp, _ = next(iter(src.frames()))
         boxes = boxes_for(truth, i, stamp)
         assert boxes and len(boxes[0]) == 4, name
+
+
+def test_bench_targets_judge_each_latency_shape_by_its_own_goal():
+    from diver_follow.tools import bench
+
+    def run(shape, med, p99):
+        return {"shape": shape,
+                "rates": {"30": {"topics": {"/cmd_thrust": {"median_ms": med, "p99_ms": p99}}}}}
+
+    res = {"latency": run("three", 11.0, 19.0), "latency_one_process": run("one", 11.0, 19.0)}
+    rows = {t["target"]: t["met"] for t in bench.check_targets(res)}
+    assert rows["image to thrust median ms @30 fps, 3 processes"] is True
+    assert rows["image to thrust p99 ms @30 fps, 3 processes"] is True
+    assert rows["image to thrust median ms @30 fps, 1 process"] is False
+    assert rows["image to thrust p99 ms @30 fps, 1 process"] is False

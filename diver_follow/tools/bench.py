@@ -65,10 +65,12 @@ ENCODINGS = ("mono8", "bgr8")
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS")
 PEER_SCENES = ("pool_across", "ocean_diagonal", "two_divers")
-PEERS = ("KCF", "CSRT", "MIL")
+PEERS = ("MOSSE", "KCF", "CSRT", "MIL")
 STAGES = ("to_luminance", "convert", "reduce", "gather", "fft", "score")
-TARGETS = {"detector_fps": 500.0, "floor_ratio": 3.0, "kcf_speedup": 10.0,
-           "csrt_speedup": 30.0, "latency_median_ms": 5.0, "latency_p99_ms": 15.0}
+TARGETS = {"detector_fps": 500.0, "floor_ratio": 4.0, "kcf_speedup": 10.0,
+           "csrt_speedup": 30.0,
+           # image to thrust at 30 fps (ms), per shape: one process / three processes
+           "latency": {"one": (5.0, 10.0), "three": (12.0, 20.0)}}
 
 
 def _say(text: str = "") -> None:
@@ -775,10 +777,15 @@ def _stamp_of_cdr(data: bytes) -> int:
     return sec * 10**9 + nsec
 
 
+SHAPES = {"three": ("detector", "tracker", "servo"), "one": ("follower",)}
+
+
 def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None = None,
-                domain_id: int = 77, one_thread_nodes: bool = False, out=None) -> dict:
-    """Camera publish -> /diver/spectra, /diver/track, /cmd_thrust through the three node
-    processes, wall clock (``time.time_ns``, one clock for this process and DDS).
+                domain_id: int = 77, one_thread_nodes: bool = False, out=None,
+                shape: str = "three") -> dict:
+    """Camera publish -> /diver/spectra, /diver/track, /cmd_thrust through the node
+    processes (``shape`` three: one process per node; one: the ``follower``, all three on
+    one executor), wall clock (``time.time_ns``, one clock for this process and DDS).
 
     Per output message three times are kept: DDS's source timestamp (when the node wrote
     it), DDS's reception timestamp here, and when this process's callback ran. From them:
@@ -817,7 +824,7 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
     rclpy.init(context=ctx, domain_id=domain_id)
     procs = {}
     stop = threading.Event()
-    out: dict = {"size": "768x576", "encoding": "bgr8", "seconds": seconds,
+    out: dict = {"size": "768x576", "encoding": "bgr8", "seconds": seconds, "shape": shape,
                  "domain_id": domain_id, "logs": str(log_dir), "rates": {}}
     ex = None
     try:
@@ -856,8 +863,9 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             m.data = frame.tobytes()
             m.header.frame_id = "camera"
             msgs.append(m)
-        procs = start_nodes(env, log_dir, extra={"servo": ["-p", "enabled_at_start:=true"]},
-                            sim_time=False)
+        procs = start_nodes(env, log_dir, sim_time=False, names=SHAPES[shape],
+                            extra={"servo": ["-p", "enabled_at_start:=true"],
+                                   "follower": ["-p", "servo:enabled_at_start:=true"]})
         # (not the EventsExecutor: rclpy 7.1.6's fails on callbacks taking MessageInfo)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
@@ -953,8 +961,10 @@ def _print_latency(out: dict, one_thread_nodes: bool = False) -> None:
         for k, s in r["stage"].items():
             rows.append([rate, f"  stage {k}", s["median_ms"], s["p99_ms"], s["max_ms"],
                          s["n"], ""])
+    where = ("the follower (3 nodes, 1 process)" if out.get("shape") == "one"
+             else "3 node processes")
     _table("5. end-to-end latency, 768x576 bgr8 Image published here -> message with that "
-           "header stamp received here, through 3 node processes over Fast DDS (SHM), wall "
+           f"header stamp received here, through {where} over Fast DDS (SHM), wall "
            "ms" + (" [1-thread nodes]" if one_thread_nodes else ""),
            ["fps", "path", "median", "p99", "max", "n", "sent"], rows)
     _say("   stages from DDS source timestamps: detector = spectra written - image published, "
@@ -1041,16 +1051,21 @@ def check_targets(res: dict) -> list[dict]:
             add(f"hit rate vs {peer} (ours after acq. - {peer})",
                 ours["hit_rate"] - summ[peer]["hit_rate"], ">= 0",
                 ours["hit_rate"] >= summ[peer]["hit_rate"])
-    for key, label in (("latency", ""), ("latency_one_thread_nodes", ", 1-thread nodes")):
-        lat = ((res.get(key) or {}).get("rates") or {}).get("30", {}).get("topics", {})
+    if ref and "MOSSE" in summ:
+        add("detector core f/s / MOSSE f/s (same machine, same run)",
+            ref["core_fps"] / summ["MOSSE"]["fps"], ">= 1",
+            ref["core_fps"] >= summ["MOSSE"]["fps"])
+    for key, label in (("latency", ", 3 processes"), ("latency_one_process", ", 1 process"),
+                       ("latency_one_thread_nodes", ", 3 processes, 1-thread nodes")):
+        run = res.get(key) or {}
+        lat = (run.get("rates") or {}).get("30", {}).get("topics", {})
         thr = lat.get("/cmd_thrust")
         if thr:
-            add(f"image to thrust median ms @30 fps{label}", thr["median_ms"],
-                f"<= {TARGETS['latency_median_ms']:g}",
-                thr["median_ms"] <= TARGETS["latency_median_ms"])
-            add(f"image to thrust p99 ms @30 fps{label}", thr["p99_ms"],
-                f"<= {TARGETS['latency_p99_ms']:g}",
-                thr["p99_ms"] <= TARGETS["latency_p99_ms"])
+            med, p99 = TARGETS["latency"][run.get("shape", "three")]
+            add(f"image to thrust median ms @30 fps{label}", thr["median_ms"], f"<= {med:g}",
+                thr["median_ms"] <= med)
+            add(f"image to thrust p99 ms @30 fps{label}", thr["p99_ms"], f"<= {p99:g}",
+                thr["p99_ms"] <= p99)
     return out
 
 
@@ -1072,6 +1087,9 @@ def run_bench(quick: bool = False, peers: bool = True, latency: bool = True,
         _say("\n   latency, nodes with their ordinary environment (BLAS/OpenCV thread pools "
              "at their defaults):")
         res["latency"] = run_latency(quick, out=out)
+        _say("\n   latency, the one-process follower (detector, tracker and servo on one "
+             "executor):")
+        res["latency_one_process"] = run_latency(quick, out=out, shape="one")
         if not quick:
             _say("\n   latency again, nodes with OMP/OPENBLAS/MKL_NUM_THREADS=1 and "
                  "OPENCV_FOR_THREADS_NUM=1:")

@@ -38,7 +38,8 @@ def ros_env() -> dict:
 
 def start_nodes(env: dict, log_dir: Path, extra: dict[str, list[str]] | None = None,
                 sim_time: bool = True, names=("detector", "tracker", "servo")):
-    """Start ``python -m diver_follow.nodes.<name>`` for each of ``names`` with the shipped
+    """Start ``python -m diver_follow.nodes.<name>`` for each of ``names`` (``follower``: the
+    three nodes in one process) with the shipped
     parameter file and ``use_sim_time``, the camera remapped to ``CAMERA``, plus
     ``extra[name]`` ROS arguments; each logs to ``log_dir/<name>.log``. Returns name ->
     (Popen, log file), for ``stop_nodes``."""
@@ -47,7 +48,7 @@ def start_nodes(env: dict, log_dir: Path, extra: dict[str, list[str]] | None = N
     for name in names:
         args = [sys.executable, "-m", f"diver_follow.nodes.{name}", "--ros-args",
                 "--params-file", params, "-p", f"use_sim_time:={'true' if sim_time else 'false'}"]
-        if name in ("detector", "sim"):
+        if name in ("detector", "sim", "follower"):
             args += ["-r", f"image:={CAMERA}"]
         args += (extra or {}).get(name, [])
         log = open(log_dir / f"{name}.log", "w")
