@@ -43,6 +43,8 @@ SLOW = {
     "test_faults.py::test_soak_counts_a_real_loss_and_keeps_its_pace",
     "test_faults.py::test_soak_short_run_reports_and_loses_nothing",
     "test_footage.py::test_contact_sheet_is_small",
+    "test_kickrate.py::test_kick_rate_of_a_boxed_diver_matches_the_truth",
+    "test_kickrate.py::test_antiphase_bifins_show_at_twice_the_kick",
     "test_footage.py::test_directions_and_apparent_size_follow_the_motion",
     "test_footage.py::test_fins_flicker_at_the_kick_frequency",
     "test_footage.py::test_frames_have_the_documented_format",

@@ -21,7 +21,7 @@ from diver_follow.params import ParamError, build_config
 from diver_follow.pipeline import core_values, load_node_params
 from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, build_reference,
                                   save_reference)
-from diver_follow.tools import dataset, separation
+from diver_follow.tools import dataset, kickrate, separation
 from diver_follow.tools.bench import run_bench, setup_peer_venv
 from diver_follow.tools.evaluate import (EvalError, evaluate, format_report, plot_error,
                                          read_ground_truth, read_track_csv, write_json)
@@ -105,6 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "(clips and generated scenes) and add AUCs and thresholds to the table")
     s.add_argument("--roc-seconds", type=float, default=8.0,
                    help="length of each generated scene in the ROC (s)")
+
+    s = sub.add_parser("kick-rate", help="measure each annotated diver's kick frequency in "
+                       "a folder of clips (box-following crops, spectrum over its 1/f fit)")
+    s.add_argument("--footage", required=True, metavar="DIR", help="clip folders as for "
+                   "results --footage")
+    s.add_argument("--window", type=float, default=6.0, help="analysis window (s)")
+    s.add_argument("--json", action="store_true", help="print JSON")
 
     s = sub.add_parser("synth", help="generate SYNTHETIC dive footage with ground truth")
     s.add_argument("--list", action="store_true", help="list scene types")
@@ -257,6 +264,11 @@ def cmd_results(a):
     return 0
 
 
+def cmd_kick_rate(a):
+    print(kickrate.report(a.footage, window_s=a.window, as_json=a.json))
+    return 0
+
+
 def cmd_synth(a):
     if a.list:
         for name, spec in footage.SCENES.items():
@@ -345,7 +357,7 @@ def cmd_params(a):
 COMMANDS = {"track": cmd_track, "evaluate": cmd_evaluate, "results": cmd_results,
             "synth": cmd_synth, "reference": cmd_reference, "replay": cmd_replay,
             "record": cmd_record, "demo": cmd_demo, "bench": cmd_bench, "soak": cmd_soak,
-            "params": cmd_params}
+            "params": cmd_params, "kick-rate": cmd_kick_rate}
 
 
 if __name__ == "__main__":
