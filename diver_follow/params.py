@@ -181,6 +181,21 @@ def defaults(specs: Sequence[ParamSpec]) -> dict[str, Any]:
     return {s.name: s.default for s in specs}
 
 
+def config_class(name: str, specs: Sequence[ParamSpec], module: str, doc: str = "",
+                 namespace: dict[str, Any] | None = None) -> type:
+    """A frozen dataclass ``name`` with one field per spec, in table order: the spec's
+    type (a list parameter as a tuple) and default. ``namespace`` adds methods and
+    properties (e.g. ``check``); ``module`` is the ``__module__`` it reports."""
+    types = {bool: bool, int: int, float: float, str: str, list: tuple}
+    fields = [(s.name, types[s.kind],
+               dataclasses.field(default=tuple(s.default) if s.kind is list else s.default))
+              for s in specs]
+    cls = dataclasses.make_dataclass(name, fields, frozen=True,
+                                     namespace={"__module__": module, **(namespace or {})})
+    cls.__doc__ = doc or f"Immutable settings; one field per {name} parameter."
+    return cls
+
+
 # ---------------------------------------------------------------------------------------
 # rclpy side: descriptors, declaration from YAML overrides, one validating on-set callback
 # ---------------------------------------------------------------------------------------
