@@ -18,147 +18,108 @@ detector:
     # reference amplitude spectrum YAML for the Bhattacharyya score; empty = the default
     #   shipped in config/reference_spectrum.yaml; default: ""
     reference_file: ""
-    # width of the working image each frame is reduced to (cv2.INTER_AREA); the height follows
-    #   the source aspect ratio (768x576 -> 192x144, an exact factor 4); unit: px; range: [32,
-    #   1024]; default: 192
+    # width each frame is reduced to (INTER_AREA); the height keeps the source aspect ratio;
+    #   unit: px; range: [32, 1024]; default: 192
     work_width: 192
-    # subwindow size as a fraction of each working-image dimension (paper: one fourth, 40x30 on
-    #   160x120); the Gaussian sigma is a quarter of the subwindow; unit: fraction; range:
-    #   [0.02, 0.5]; default: 0.08
+    # operator subwindow size as a fraction of each working-image dimension; the Gaussian sigma
+    #   is a quarter of it; unit: fraction; range: [0.02, 0.5]; default: 0.08
     subwindow: 0.08
-    # operator placement: grid = the directional operators tiled over anchors_x x anchors_y
-    #   anchor positions (newest subwindow centres); paper = the trajectories of the paper's
-    #   Fig. 4 once over the image; one of: grid, paper; default: "grid"
+    # operator placement: grid = the direction shapes tiled over anchors_x x anchors_y anchors;
+    #   paper = the paper's Fig. 4 trajectories once; one of: grid, paper; default: "grid"
     layout: "grid"
     # anchor columns of the grid layout; range: [1, 32]; default: 12
     anchors_x: 12
     # anchor rows of the grid layout; range: [1, 32]; default: 9
     anchors_y: 9
-    # directions of image motion per speed ring (8: right, down-right, down, down-left, left,
-    #   up-left, up, up-right); directions = 1 + num_angles x rings; range: [1, 32]; default: 8
+    # directions of image motion per speed ring; directions = 1 + num_angles x rings; range:
+    #   [1, 32]; default: 8
     num_angles: 8
-    # grid layout: distance a subwindow travels over one window, one value per speed ring, as a
-    #   fraction of the working width (paper layout: edge to edge, and centre to edge); unit:
-    #   fraction; range: [0, 1]; default: [0.1, 0.05]
+    # grid layout: distance a subwindow travels over one window, per speed ring, as a fraction
+    #   of the working width; unit: fraction; range: [0, 1]; default: [0.1, 0.05]
     trajectory_lengths: [0.1, 0.05]
-    # temporal window (its duration is kept at any frame rate; bin spacing = 1/window_s; the
-    #   paper's 1.5 s puts 1 Hz between bins); unit: s; range: [0.5, 10]; default: 2.0
+    # temporal window; the frequency bins are 1/window_s apart; unit: s; range: [0.5, 10];
+    #   default: 2.0
     window_s: 2.0
-    # the uniform analysis grid runs at the frame rate divided by the largest integer that
-    #   keeps it at or above this (frames are box-averaged over that many first); 30 fps -> 10
-    #   Hz, 15 fps -> 15 Hz; unit: Hz; range: [4, 1000]; default: 10.0
+    # lowest rate of the uniform analysis grid: the frame rate divided by the largest integer
+    #   keeping it at or above this; unit: Hz; range: [4, 1000]; default: 10.0
     analysis_rate_hz: 10.0
-    # time constant of the exponential weighting (recent samples weigh more); unit: s; range:
-    #   [0.05, 100]; default: 2.0
+    # time constant of the exponential weighting of the window (recent samples weigh more);
+    #   unit: s; range: [0.05, 100]; default: 2.0
     decay_s: 2.0
     # low edge of the kick band; unit: Hz; range: [0.05, 20]; default: 1.0
     band_lo_hz: 1.0
     # high edge of the kick band; unit: Hz; range: [0.1, 30]; default: 2.0
     band_hi_hz: 2.0
-    # also look for the kick's second harmonic (2x the band): legs kicking in antiphase cancel
-    #   the fundamental in a window covering both; kick_hz is then half the peak's frequency;
-    #   default: true
+    # also look for the kick at twice the band (legs in antiphase); kick_hz is then half the
+    #   peak's frequency; default: true
     harmonic: true
-    # fewest FFT bins the kick band must hold to be resolved; unit: bins; range: [1, 50];
+    # fewest frequency bins the kick band must hold to be resolved; unit: bins; range: [1, 50];
     #   default: 2
     min_band_bins: 2
-    # candidate selection: ratio = paper mode (a), kick-band vs higher-band energy;
-    #   bhattacharyya = paper mode (b), similarity to the reference spectrum; combined = peak
-    #   prominence, frame contrast, reference match, ego-motion and novelty gates on the
-    #   operators; map = peaks of the smoothed dense kick map, reported through the nearest
-    #   anchor's operators (ours, the default); one of: map, combined, ratio, bhattacharyya;
-    #   default: "map"
+    # mode: map = peaks of the dense kick map (default); ratio, bhattacharyya = the paper's
+    #   modes (a) and (b) on the operators; one of: map, ratio, bhattacharyya; default: "map"
     scoring: "map"
-    # kick-band energy / higher-band energy needed (the score of ratio mode; a gate in combined
-    #   mode); range: [0, 1e+06]; default: 2.0
+    # ratio mode: kick-band / higher-band energy needed; range: [0, 1e+06]; default: 2.0
     ratio_threshold: 2.0
-    # Bhattacharyya coefficient to the reference needed (the score of bhattacharyya mode; a
-    #   gate in combined mode); range: [0, 1]; default: 0.8
+    # bhattacharyya mode: Bhattacharyya coefficient to the reference needed; range: [0, 1];
+    #   default: 0.8
     similarity_threshold: 0.8
-    # spectra are compared with the reference up to this frequency (the same bins at any frame
-    #   rate); unit: Hz; range: [0.5, 100]; default: 5.0
+    # spectra are compared with the reference up to this frequency; unit: Hz; range: [0.5,
+    #   100]; default: 5.0
     similarity_max_hz: 5.0
-    # in-band peak amplitude needed, in percent of the frame's mean luminance (all modes); also
-    #   the noise floor of the contrast; unit: %; range: [0, 100]; default: 0.6
+    # paper modes: in-band peak amplitude needed; all modes: the noise floor of the contrasts;
+    #   unit: % of mean luminance; range: [0, 100]; default: 0.6
     min_amplitude: 0.6
-    # combined: in-band peak / largest out-of-band neighbour bin needed; range: [0, 1000];
-    #   default: 1.6
+    # map mode: an operator's or probe's score is its in-band peak x min(1, prominence / this);
+    #   range: [0, 1000]; default: 1.6
     min_prominence: 1.6
-    # combined: the detection threshold on the score = in-band peak / (median peak over the
-    #   frame + min_amplitude); range: [0, 1e+06]; default: 3.0
-    min_contrast: 3.0
-    # combined: the peak is also compared with the median over the ring of anchors at this grid
-    #   distance (0 = off): an extended flicker such as caustics on the floor is as strong
-    #   around as at any anchor; unit: anchors; range: [0, 8]; default: 2
-    local_ring: 2
-    # combined: fraction of the peak not explained by static texture swept by the trajectory
-    #   (newest frame alone); range: [0, 1]; default: 0.5
-    min_novelty: 0.5
-    # combined, grid: an operator is a candidate only once its 3x3 anchor neighbourhood has
-    #   passed every gate for this long (a kick lasts; an object sweeping by is a transient);
-    #   unit: s; range: [0, 10]; default: 1.0
+    # paper modes on the grid layout: an operator is a candidate once its 3x3 anchor
+    #   neighbourhood has passed this long; unit: s; range: [0, 10]; default: 1.0
     min_persistence_s: 1.0
     # non-max suppression radius over neighbouring anchors; unit: anchors; range: [0, 32];
     #   default: 1
     nms_radius: 1
     # most candidates reported per frame; range: [1, 10000]; default: 8
     max_candidates: 8
-    # map: the dense kick map runs on the working image reduced by this factor (pyrDown steps:
-    #   1 = working resolution, 2 = half); range: [1, 4]; default: 2
+    # map: the kick map runs on the working image reduced by this factor (pyrDown steps: 1 =
+    #   working resolution, 2 = half); range: [1, 4]; default: 2
     map_scale: 2
-    # map: sigma of the spatial pooling of the per-pixel band energies, in map pixels; unit:
-    #   px; range: [0.3, 10]; default: 1.5
+    # map: sigma of the spatial pooling of the per-pixel energies; unit: map px; range: [0.3,
+    #   10]; default: 1.5
     map_pool: 1.5
-    # map: time constant of the exponential smoothing of the score map (in scene-fixed
-    #   coordinates: a kick lasts, a transient does not); unit: s; range: [0, 10]; default: 0.3
+    # map: time constant of the score map's smoothing in scene-fixed coordinates (0 = none);
+    #   unit: s; range: [0, 10]; default: 0.3
     map_tau_s: 0.3
-    # map: the detection threshold on the smoothed score; range: [0, 1e+06]; default: 7.0
+    # map: detection threshold on the smoothed score; range: [0, 1e+06]; default: 7.0
     map_threshold: 7.0
-    # map: largest share of the pooled energy below the kick band; the score fades out from
-    #   half this share to all of it (a rigid object passing or rocking, and parallax of near
-    #   edges under shake, have a falling 1/f-like spectrum; a kick does not); range: [0, 1];
-    #   default: 0.45
+    # map: largest share of the energy below the kick band; the score fades out from half this
+    #   share to all of it; range: [0, 1]; default: 0.45
     map_max_low: 0.45
-    # map: hysteresis; a peak within one anchor spacing of a previous frame's detection needs
-    #   only this fraction of map_threshold (a diver once found is held through weaker kicks);
-    #   range: [0, 1]; default: 0.15
+    # map: hysteresis; near a previous frame's detection a peak needs only this fraction of
+    #   map_threshold; range: [0, 1]; default: 0.15
     map_hold: 0.15
-    # map: a detection's centre is the centroid of the pooled kick-band energy within this
-    #   radius (map pixels) of the map peak (0 = the peak): the peak sits on the sweeping fins
-    #   at the diver's end, the legs and the body kicking with them pull the centre toward the
-    #   diver; unit: px; range: [0, 50]; default: 9.0
+    # map: a detection's centre is the kick-energy centroid within this radius of the map peak
+    #   (0 = the peak); unit: map px; range: [0, 50]; default: 9.0
     map_centroid_radius: 9.0
-    # map: the strongest local maxima of the map without the low-band fade (a target moving
-    #   across the stationary pixels) are probed with the direction shapes each frame; the best
-    #   probe's kick contrast (in-band peak over the operators' median, x prominence, x the
-    #   same low-band fade on the probe's own spectrum) is written into the map before
-    #   smoothing, so a diver swimming along any direction is found where the stationary map
-    #   sees only his passing outline (0 = off: the stationary map alone); range: [0, 32];
-    #   default: 4
+    # map: strongest moving-target seeds probed with the direction shapes each frame (0 = the
+    #   stationary map alone); range: [0, 32]; default: 4
     map_seeds: 4
-    # map: hold a confirmed kick detection between kicks by following its region with optical
-    #   flow (hold.py) for at most this long after the last kick inside it (0 = off); unit: s;
-    #   range: [0, 60]; default: 4.0
+    # map: hold a confirmed kick detection by optical flow for at most this long after its last
+    #   kick (0 = off); unit: s; range: [0, 60]; default: 4.0
     hold_max_s: 4.0
     # map: kick detections near one another within 1 s that start a hold; range: [1, 100];
     #   default: 3
     hold_confirm: 3
-    # compensate the camera's own motion (global image shift measured on the reduced image, see
-    #   ego_method); default: true
+    # compensate the camera's own motion (global image shift, see ego_method); default: true
     ego_motion: true
-    # how the camera's shift is measured (egomotion.py): pc = phase correlation of the whole
-    #   frame, which follows the most textured mover (the diver, a near particle, a passing
-    #   object); lk = Lucas-Kanade on the best-textured point of each of 8x6 cells, the shift
-    #   most of them agree on, the previous frame's detections left out, no shift when too few
-    #   agree (haze): half the error against the true camera motion and not pulled by the
-    #   diver, but not the default, because the map then detects a rigid textured object
-    #   crossing the view, which pc hides by following it; one of: lk, pc; default: "pc"
+    # camera shift measurement: pc = phase correlation of the whole frame; lk = Lucas-Kanade
+    #   consensus of 8x6 cells; one of: lk, pc; default: "pc"
     ego_method: "pc"
     # phase-correlation peak response below which a frame's shift is taken as zero; range: [0,
     #   1]; default: 0.05
     ego_min_response: 0.05
-    # largest compensated image shift over one window, as a fraction of the working width
-    #   (larger shifts saturate); unit: fraction; range: [0, 1]; default: 1.0
+    # largest compensated image shift over one window, as a fraction of the working width;
+    #   unit: fraction; range: [0, 1]; default: 1.0
     ego_max_shift: 1.0
 
 tracker:

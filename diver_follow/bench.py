@@ -165,7 +165,7 @@ def measure_pipeline(msgs, cfg=None, frames: int = 100, fps: float = 10.0,
     from diver_follow.control import Estimate, ServoController, default_config
     from diver_follow.image import to_luminance
     from diver_follow.pipeline import candidates_from_spectra
-    from diver_follow.spectra import DetectorConfig, DirectionalDetector
+    from diver_follow.detector import DetectorConfig, DirectionalDetector
     from diver_follow.tracking import DiverTracker
 
     det = DirectionalDetector(cfg or DetectorConfig())
@@ -335,7 +335,7 @@ def measure_wire(bgr_frames, frames: int = 50) -> dict | None:
 
     from diver_follow import image as im
     from diver_follow import wire
-    from diver_follow.spectra import DirectionalDetector
+    from diver_follow.detector import DirectionalDetector
 
     msgs = []
     for f in bgr_frames:
@@ -387,7 +387,7 @@ def profile_detector(msgs, frames: int = 40, top: int = 10) -> dict:
     import pstats
 
     from diver_follow.image import to_luminance
-    from diver_follow.spectra import DirectionalDetector
+    from diver_follow.detector import DirectionalDetector
 
     det = DirectionalDetector()
     i = 0
@@ -433,7 +433,7 @@ def core_bench(quick: bool = False) -> dict:
     """Items 1-3 (run inside the one-core subprocess)."""
     import cv2
 
-    from diver_follow.spectra import DetectorConfig
+    from diver_follow.detector import DetectorConfig
 
     cv2.setNumThreads(1)
     sizes = QUICK_SIZES if quick else SIZES

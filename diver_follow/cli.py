@@ -245,7 +245,7 @@ def _detector_window(params) -> float:
     """The detector's window (s) under ``params``: its first output comes after it."""
     from diver_follow.params import build_config
     from diver_follow.pipeline import core_values, load_node_params
-    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+    from diver_follow.detector import DETECTOR_PARAMS, DetectorConfig
 
     vals = core_values(load_node_params(params, "detector"), DETECTOR_PARAMS)
     return build_config(DetectorConfig, DETECTOR_PARAMS, vals).window_s
@@ -297,7 +297,7 @@ def cmd_reference(a):
     from diver_follow.pipeline import core_values, load_node_params
     from diver_follow.params import build_config
     from diver_follow.sources import open_source, to_luminance
-    from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, build_reference,
+    from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, build_reference,
                                       save_reference)
 
     cfg = build_config(DetectorConfig, DETECTOR_PARAMS,

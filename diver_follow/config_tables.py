@@ -60,7 +60,7 @@ class ServoNodeConfig:
 def node_tables() -> dict[str, list[tuple[list[ParamSpec], type]]]:
     """node name -> [(specs, config class), ...] (node glue first, then the core)."""
     from diver_follow.control import SERVO_PARAMS, ServoConfig
-    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+    from diver_follow.detector import DETECTOR_PARAMS, DetectorConfig
     from diver_follow.tracking import TRACKER_PARAMS, TrackerConfig
 
     tables = {

@@ -290,7 +290,7 @@ def _num(v, digits=3):
 
 def format_markdown(res: dict) -> str:
     """The clip table (and, with a separation, its AUC and threshold tables)."""
-    from diver_follow.spectra import STATUS_NO_CANDIDATE, STATUS_OK
+    from diver_follow.detector import STATUS_NO_CANDIDATE, STATUS_OK
 
     out = [f"Real footage: `{res['footage']}`"
            + (f", parameters `{res['params']}`" if res.get("params") else ", default "

@@ -140,7 +140,7 @@ def kick_band(params) -> tuple[float, float]:
     """(low, high) Hz of the detector's kick band under the parameter file ``params``."""
     from diver_follow.params import build_config
     from diver_follow.pipeline import core_values, load_node_params
-    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+    from diver_follow.detector import DETECTOR_PARAMS, DetectorConfig
 
     cfg = build_config(DetectorConfig, DETECTOR_PARAMS,
                        core_values(load_node_params(params, "detector"), DETECTOR_PARAMS))

@@ -78,7 +78,7 @@ def geometry_figure(path, background: np.ndarray | None = None) -> None:
     trajectories over a frame, (right) the grid layout: anchors and the 17 operator shapes
     of one anchor, magnified 3x."""
     from diver_follow.params import build_config
-    from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig, direction_set
+    from diver_follow.detector import DETECTOR_PARAMS, DetectorConfig, direction_set
 
     w, h = 768, 576
     panels = []
@@ -118,7 +118,7 @@ def geometry_figure(path, background: np.ndarray | None = None) -> None:
 
 
 def _grid_anchors(cfg, w, h):
-    from diver_follow.spectra import DirectionalDetector
+    from diver_follow.detector import DirectionalDetector
 
     det = DirectionalDetector(cfg)
     det.process(np.zeros((h, w), np.uint8), 0.0)

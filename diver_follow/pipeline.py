@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from diver_follow.params import ParamError, build_config
-from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
+from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
                                   load_reference)
 from diver_follow.tracking import TRACKER_PARAMS, Candidate, DiverTracker, TrackerConfig
 

@@ -178,7 +178,7 @@ def test_nodes_on_a_bag_give_the_same_track_as_track(tmp_path, ros_context, exec
 
 
 def test_reference_from_footage_loads_into_the_detector(footage, tmp_path):
-    from diver_follow.spectra import DirectionalDetector, load_reference
+    from diver_follow.detector import DirectionalDetector, load_reference
 
     g = next(r for r in csv.DictReader(open(footage / "clip.gt.csv")) if r["id"])
     roi = ",".join(str(int(float(g[k]))) for k in ("x", "y", "w", "h"))

@@ -172,7 +172,7 @@ def test_box_mask_uses_place_centres():
 # ------------------------------------------------------------ the detector's maps
 def test_detector_maps_only_when_asked():
     from diver_follow.footage import render_scene
-    from diver_follow.spectra import DirectionalDetector
+    from diver_follow.detector import DirectionalDetector
 
     frames = [(f.stamp, cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY) if f.image.ndim == 3
                else f.image) for f in render_scene("pool_away", seed=2, fps=FPS,

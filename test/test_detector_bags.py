@@ -35,7 +35,7 @@ FIELDS = ("centre", "score", "kick_hz", "band_energy")
 
 
 def _detector(overrides: dict):
-    from diver_follow import spectra as det_pkg
+    from diver_follow import detector as det_pkg
 
     ref = det_pkg.load_reference(ROOT / "config" / "reference_spectrum.yaml")
     cfg = det_pkg.DetectorConfig(**overrides)

@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 import pytest
 
-from diver_follow.egomotion import METHODS, EgoMotion
-from diver_follow.spectra import DetectorConfig, DirectionalDetector
+from diver_follow.detector.egomotion import METHODS, EgoMotion
+from diver_follow.detector import DetectorConfig, DirectionalDetector
 
 SW, SH = 96, 72          # the detector's half-size reduced image for 768x576
 

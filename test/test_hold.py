@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from diver_follow.hold import KickHold
+from diver_follow.detector.hold import KickHold
 
 W, H = 320, 240
 

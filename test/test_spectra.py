@@ -1,4 +1,4 @@
-"""Tests of the pure directional Fourier detector (diver_follow.spectra).
+"""Tests of the pure directional Fourier detector (diver_follow.detector).
 
 Frames are generated here: a smooth random background and a textured elliptical patch
 whose brightness and shape oscillate at the kick frequency (the "diver"), plus negatives
@@ -16,10 +16,12 @@ import numpy as np
 import pytest
 
 from diver_follow.params import ParamError, build_config
-from diver_follow.spectra import (DETECTOR_PARAMS, STATUS_OK, DetectorConfig,
+from diver_follow.detector import (DETECTOR_PARAMS, STATUS_OK, DetectorConfig,
                                   DirectionalDetector, Reference, SpectraResult,
                                   bhattacharyya, build_reference, default_reference_path,
                                   direction_set, load_reference, save_reference)
+from diver_follow.detector.bands import band_tables
+from diver_follow.detector.probes import Probes
 
 W, H = 384, 288          # source size used by most tests (work image 192x144)
 T0 = 100.0               # first stamp
@@ -223,12 +225,6 @@ def near(r, k, xy, tol=(45.0, 30.0)):
     return abs(r.centre[k, 0] - xy[0]) <= tol[0] and abs(r.centre[k, 1] - xy[1]) <= tol[1]
 
 
-# The operator-gated mode (scoring="combined") reports the patch with the right direction
-# for 11 of the 17 directions. Measured (4.5 s, seeds = direction index): the fast-ring
-# vertical/diagonal directions (1 down-right, 2 down, 6 up, 7 up-right) and two of the slow
-# ring (10 down, 13 up-left) are found in fewer than 30 % of the settled frames (gates
-# flicker as the patch crosses anchors), so they are not asserted there.
-COMBINED_DIRECTIONS = [0, 3, 4, 5, 8, 9, 11, 12, 14, 15, 16]
 # The default map mode, with its directional seeds (``map_seeds``), finds the patch moving
 # along every one of the 17 directions in every settled frame (16 of 16), at the default
 # map_threshold 7. Without the seeds (``map_seeds=0``: the stationary map alone) it finds
@@ -264,15 +260,6 @@ def _moving_patch(d, cfg):
     return len(res), found, agree
 
 
-@pytest.mark.parametrize("d", COMBINED_DIRECTIONS)
-def test_kicking_patch_found_along_each_direction_combined(d):
-    n, found, agree = _moving_patch(d, DetectorConfig(scoring="combined"))
-    # moving patches drop frames (gates flicker as the patch crosses anchors, and the
-    # persistence gate then restarts), so this asks for a third of the settled frames
-    assert found >= 0.3 * n
-    assert agree >= 0.6 * found
-
-
 @pytest.mark.parametrize("d", range(17))
 def test_kicking_patch_found_along_each_direction_by_the_map(d):
     """The issue's test, with the default configuration: found, and in that direction."""
@@ -306,7 +293,8 @@ def test_directional_seed_evidence_follows_the_patch():
     mh, mw = det.last_metrics["map"].shape
     x0, y0 = int(cx * mw / W), int(cy * mh / H)
     win = (slice(max(0, y0 - 8), y0 + 9), slice(max(0, x0 - 12), x0 + 13))
-    assert det._seeds and any(abs(x - x0) <= 12 and abs(y - y0) <= 8 for x, y, _ in det._seeds)
+    seeds = det._mode.seeds
+    assert seeds and any(abs(x - x0) <= 12 and abs(y - y0) <= 8 for x, y, _ in seeds)
     assert det.last_metrics["map_raw"][win].max() >= cfg.map_threshold
     assert det0.last_metrics["map_raw"][win].max() < 0.5 * cfg.map_threshold
 
@@ -340,11 +328,6 @@ def test_two_patches_give_two_candidates():
     # the map may give one patch two peaks (the two ends of its oscillating outline), so
     # both patches must be among the first four candidates rather than the first two
     hits = [any(near(r, k, xy) for k in r.candidates[:4]) for xy in ((90, 80), (300, 210))]
-    assert all(hits)
-    # the operator-gated mode gives exactly one candidate per patch, best two first
-    _, res = run(sc.frame, stamps(10, 4.0), DetectorConfig(scoring="combined"))
-    r = done(res)[-1]
-    hits = [any(near(r, k, xy) for k in r.candidates[:2]) for xy in ((90, 80), (300, 210))]
     assert all(hits)
 
 
@@ -486,7 +469,7 @@ def test_set_config_thresholds_keep_window_geometry_resets():
     det, res = run(sc.frame, ts[:25])
     assert res[-1] is not None
     assert det.cfg.hold_max_s > 0 and len(res[-1].candidates) > 0
-    det.set_config(dataclasses.replace(det.cfg, min_contrast=1e5, map_threshold=1e5))
+    det.set_config(dataclasses.replace(det.cfg, map_threshold=1e5))
     r = det.process(sc.frame(ts[25]), ts[25])
     assert r is not None                                      # threshold only: no reset
     # the kick is gone; the confirmed detection is held (hold.py) as the one candidate
@@ -501,7 +484,7 @@ def test_set_config_thresholds_keep_window_geometry_resets():
 # --------------------------------------------------------------------------- paper modes
 
 
-@pytest.mark.parametrize("scoring", ["ratio", "bhattacharyya", "combined"])
+@pytest.mark.parametrize("scoring", ["ratio", "bhattacharyya"])
 def test_paper_layout_modes(scoring):
     cfg = DetectorConfig(layout="paper", scoring=scoring, subwindow=0.25)
     sc = Scene(seed=15).add_patch((W / 2, H / 2), size=(40.0, 25.0))
@@ -509,10 +492,9 @@ def test_paper_layout_modes(scoring):
     r = done(res)[-1]
     assert len(r.direction) == 17
     assert r.direction[16] == 16 and np.allclose(r.start[16], r.end[16])   # toward/away
-    if scoring != "combined":  # one anchor: nothing in the frame to compare with
-        assert len(r.candidates)
-        if scoring == "ratio":
-            assert 1.0 <= r.kick_hz[r.candidates[0]] <= 2.0
+    assert len(r.candidates)
+    if scoring == "ratio":
+        assert 1.0 <= r.kick_hz[r.candidates[0]] <= 2.0
 
 
 # --------------------------------------------------------------------------- reference
@@ -596,21 +578,15 @@ def test_probe_fast_path_replicates_the_border_like_the_generic_path():
     Near the borders, where trajectories leave the image, both must agree."""
     sc = Scene(seed=3).add_patch((60, 40), vel=(15, 5))
     det = DirectionalDetector(DetectorConfig())
-    seen = {}
-    orig = det._map_candidates
-
-    def grab(smap, resolvable, timing):
-        seen["timing"] = timing
-        return orig(smap, resolvable, timing)
-
-    det._map_candidates = grab
     for t in stamps(10, 3.0):
         det.process(sc.frame(t), t)
+    smp = det._window.samples(t)
+    probes = Probes(det._window, det.cfg, smp, band_tables(det.cfg, smp.freqs), None)
     ww, wh = det._geo.work_size
     wx = np.array([0.0, 2.0, ww - 1.0, ww - 3.0, 60.0, 1.0])
     wy = np.array([0.0, wh - 1.0, 1.0, wh - 2.0, 60.0, 70.0])
-    fast = det._probe(wx, wy, seen["timing"])
-    slow = det._probe(wx + np.r_[np.zeros(5), 1e-7], wy, seen["timing"])
+    fast = probes.probe(wx, wy)
+    slow = probes.probe(wx + np.r_[np.zeros(5), 1e-7], wy)
     scale = float(np.abs(slow["ampt"]).max())
     assert scale > 0
     np.testing.assert_allclose(fast["ampt"], slow["ampt"], atol=1e-3 * scale)

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from diver_follow.spectra import DetectorConfig, DirectionalDetector
+from diver_follow.detector import DetectorConfig, DirectionalDetector
 
 W, H = 384, 288
 PAD = 40
@@ -63,29 +63,30 @@ def _stamps():
     return 200.0 + np.array(ts)
 
 
-@pytest.mark.parametrize("scoring, ego", [("map", True), ("combined", True), ("map", False)])
+@pytest.mark.parametrize("scoring, ego", [("map", True), ("ratio", True), ("map", False)])
 def test_cached_tables_give_the_recomputed_result(scoring, ego):
     bg, rng = _world()
     stamps = _stamps()
     frames = [_frame(bg, rng, t - 200.0) for t in stamps]
-    cfg = DetectorConfig(scoring=scoring, ego_motion=ego, min_novelty=0.3,
-                         min_persistence_s=0.3)
+    cfg = DetectorConfig(scoring=scoring, ego_motion=ego, min_persistence_s=0.3)
     cached, fresh = DirectionalDetector(cfg), DirectionalDetector(cfg)
     caps, reused, moved, same_offsets = set(), 0, 0, 0
     n_res = n_cand = 0
     for img, t in zip(frames, stamps):
-        before = cached._tcache
-        key = cached._dcache[1] if cached._dcache is not None else None
-        fresh._drop_caches()
+        win = cached._window
+        before = win.timings.last if win is not None else None
+        key = win.indices.key[1] if win is not None and win.indices.key is not None else None
+        fresh.drop_caches()
         a, b = cached.process(img, t), fresh.process(img, t)
         assert (a is None) == (b is None)
         if a is None:
             continue
         n_res += 1
-        reused += cached._tcache is before
-        same_offsets += cached._tcache is before and cached._dcache[1] == key
-        caps.add(cached._cap)
-        de = cached._egoi[cached._order()[-10:]] - cached._egoi[cached._head]
+        win = cached._window
+        reused += win.timings.last is before
+        same_offsets += win.timings.last is before and win.indices.key[1] == key
+        caps.add(win.cap)
+        de = win.egoi[win.order()[-10:]] - win.egoi[win.head]
         moved += bool(np.any(de != 0))
         assert a.status == b.status
         assert np.array_equal(a.candidates, b.candidates)

@@ -69,7 +69,6 @@ SLOW = {
     "test_spectra.py::test_ego_motion_ignores_a_bright_bubble_sweeping_across_open_water",
     "test_spectra.py::test_kick_frequency_within_one_bin",
     "test_spectra.py::test_kicking_patch_found_along_each_direction_by_the_map",
-    "test_spectra.py::test_kicking_patch_found_along_each_direction_combined",
     "test_spectra.py::test_negatives_give_no_candidates",
     "test_spectra.py::test_paper_layout_modes",
     "test_spectra.py::test_reset_on_resolution_change_and_time_going_back",

@@ -47,7 +47,7 @@ from diver_follow.nodes.common import (CAMERA_QOS, STREAM_QOS, RateMeter, diagno
 from diver_follow.config_tables import DETECTOR_NODE_PARAMS, DetectorNodeConfig
 from diver_follow.params import ParamBinding
 from diver_follow.pipeline import default_reference_file
-from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
+from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
                                   load_reference)
 
 

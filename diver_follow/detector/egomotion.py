@@ -115,7 +115,7 @@ def _shift_explains(prev: np.ndarray, cur: np.ndarray, dx: float, dy: float) -> 
 class EgoMotion:
     """Frame-to-frame global shift estimator (see the module docstring)."""
 
-    def __init__(self, method: str = "lk", min_response: float = 0.05,
+    def __init__(self, method: str = "lk", min_response: float = 0.05, *,
                  max_shift: float = 0.25, grid: tuple[int, int] = (8, 6), win: int = 9,
                  levels: int = 1, min_eig: float = 2.0, tol: float = 0.3,
                  min_points: int = 12, min_agree: float = 0.3, margin: int = 4,

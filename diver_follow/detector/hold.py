@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from diver_follow.detector.config import STATUS_NO_CANDIDATE, STATUS_OK
+
 #: the hold tracks on the luminance reduced to at most this width (px)
 HOLD_WIDTH = 320
 #: fewest flow points that must agree for a frame's step
@@ -152,3 +154,63 @@ class KickHold:
         self.state = st
         self._prev = small
         return out
+
+
+def kick_box(res, k: int, smap: np.ndarray | None) -> tuple[float, float, float, float, float]:
+    """(x, y, w, h, score) in source px of candidate ``k`` of result ``res``: its centre and
+    1.5 x the bounding box of the smoothed map ``smap``'s blob above half its peak (a
+    quarter of the image's smaller side without a map), clipped to 8-60 % of the image."""
+    w, h = res.image_size
+    x, y = (float(v) for v in res.centre[k])
+    bw = bh = 0.25 * min(w, h)
+    if smap is not None:
+        mh, mw = smap.shape
+        mx = min(mw - 1, max(0, int(round(x * mw / w - 0.5))))
+        my = min(mh - 1, max(0, int(round(y * mh / h - 0.5))))
+        peak = float(smap[my, mx])
+        if peak > 0:
+            mask = (smap >= 0.5 * peak).astype(np.uint8)
+            _, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            if lab[my, mx] > 0:
+                _, _, cw, ch, _ = stats[lab[my, mx]]
+                bw, bh = 1.5 * cw * w / mw, 1.5 * ch * h / mh
+    lo, hi = 0.08 * min(w, h), 0.6 * max(w, h)
+    return (x, y, min(hi, max(lo, bw)), min(hi, max(lo, bh)), float(res.score[k]))
+
+
+class HoldStage:
+    """The hold stage of the map mode: feeds each result's kick candidates to a
+    ``KickHold`` and adds the held region as the last candidate when no kick is inside it,
+    on the nearest free anchor's operator in the direction of the last kick."""
+
+    def __init__(self, geo, max_s: float, confirm: int):
+        self.geo = geo
+        self.hold = KickHold(max_s, confirm)
+        self.direction = 0
+
+    def apply(self, luminance: np.ndarray, res, smap: np.ndarray | None,
+              max_s: float, confirm: int) -> None:
+        """Step the hold on source frame ``luminance`` and change ``res`` in place (its
+        candidates, the held operator's centre and score, ``status``)."""
+        hold, g = self.hold, self.geo
+        hold.max_s, hold.confirm = max_s, confirm
+        kicks = [kick_box(res, int(k), smap) for k in res.candidates]
+        if len(res.candidates):
+            self.direction = int(res.direction[res.candidates[0]])
+        st = hold.step(luminance, res.stamp, kicks)
+        if st is None:
+            return
+        w, h = res.image_size
+        sx, sy = g.work_size[0] / w, g.work_size[1] / h
+        dist = np.hypot(g.anchors[:, 0] - st.cx * sx, g.anchors[:, 1] - st.cy * sy)
+        dist[[int(k) // g.num_dirs for k in res.candidates]] = np.inf
+        a = int(np.argmin(dist))
+        if not np.isfinite(dist[a]):
+            return
+        k = a * g.num_dirs + min(self.direction, g.num_dirs - 1)
+        age = max(0.0, res.stamp - st.kick_stamp)
+        res.centre[k] = (st.cx, st.cy)
+        res.score[k] = np.float32(st.kick_score * max(0.1, 1.0 - age / max_s))
+        res.candidates = np.append(res.candidates, np.int32(k)).astype(np.int32)
+        if res.status == STATUS_NO_CANDIDATE:
+            res.status = STATUS_OK
