@@ -27,6 +27,7 @@ SYSTEM = {
 
 SLOW = {
     "test_detector_bags.py",
+    "test_detector_paper.py",
     "test_bags.py::test_round_trip_with_rosbags",
     "test_control.py::test_fuzz_never_nan_always_in_range",
     "test_detector_input.py::test_a_result_with_a_non_finite_number_is_dropped_and_counted",
