@@ -226,16 +226,8 @@ def near(r, k, xy, tol=(45.0, 30.0)):
 
 
 # The default map mode, with its directional seeds (``map_seeds``), finds the patch moving
-# along every one of the 17 directions in every settled frame (16 of 16), at the default
-# map_threshold 7. Without the seeds (``map_seeds=0``: the stationary map alone) it finds
-# none of the 16 moving ones at the default threshold and, at threshold 3, only 0-7 of 16
-# along 11 of them: the stationary pixels see the outline pass as a step, whose energy lies
-# below the band (the low-band fade) or, at speed, is too little.
-# Direction: measured, the right direction (velocity within 0.55 of the speed) in 247 of
-# the 272 settled frames; the fewest along the fast diagonals 1 and 3 (9 of 16). The
-# patch (an ellipse 74x37 px whose whole body pulses) is larger than the 19-38 px a
-# trajectory travels, so several probes inside it see the kick; _match_direction tells them
-# apart by which displacement carries the frame a whole number of kick periods back.
+# along each of the 17 directions; without the seeds it finds none of the moving ones
+# (docs/detector.md, "kickmap and probes").
 MOVING_DIRECTIONS = [d for d in range(17) if d != 16]
 
 

@@ -1,58 +1,18 @@
 """Camera ego-motion: the global image shift between consecutive reduced frames.
 
-Pure numpy/OpenCV (no ROS). ``EgoMotion.update(img, exclude)`` takes one small grey frame
-(the detector passes its working image halved, 96x72 for 768x576) and returns how far the
-scene content moved since the previous frame, in that image's pixels, or None when it
-cannot tell.
+Pure numpy/OpenCV. ``EgoMotion.update(img, exclude)`` takes one small grey frame (the
+detector passes its working image halved) and returns how far the scene content moved
+since the previous frame, in that image's pixels, or None when it cannot tell.
 
-Why not plain phase correlation (``method="pc"``, the detector's estimate so far)
----------------------------------------------------------------------------------
-Phase correlation of the whole frame returns the shift of whatever dominates the
-cross-power spectrum. The diver is often the most textured, highest-contrast thing in
-view, and in hazy open water nothing else competes: on the generated scenes it followed
-the crossing diver, a near bright particle or the kicking fins themselves, and against
-the scenes' geometric camera motion (the static background projected with the scripted
-camera) its error over a 2 s window averaged 7.5 working px (seeds 2-5, 8 scene types),
-13 px in pool_across and ocean_diagonal. Under OpenCV 5 its response is 0.6-0.7 even
-for pure noise, so ``min_response`` rejects nothing there.
-
-The estimate here (``method="lk"``): 3.8 px on the same measure
---------------------------------------------------------------------
-1. Points: the frame is cut into ``grid`` cells; in each, the pixel with the largest
-   minimum eigenvalue of the gradient structure tensor (``cv2.cornerMinEigenVal``, on the
-   float image) is the cell's point, kept only if that eigenvalue reaches ``min_eig``
-   (texture in both directions: no flat haze, no aperture-limited lane-marker edge).
-   One point per cell spreads the votes over the frame, so a diver covers only the few
-   cells it overlaps however textured it is. Points inside ``exclude`` discs (the
-   detector's previous detections) are dropped.
-2. One-way pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``, ``win`` x ``win``,
-   ``levels`` pyramid levels) from the previous frame's points, on 8-bit copies of both
-   frames stretched alike to a grey-level std of about ``STRETCH_SD`` (hazy water has a
-   few grey levels of texture; plain rounding to 8 bits wastes it). Starting from the
-   previous frame's shift made no measurable difference, so it is not done.
-3. Consensus: the flow supported by the most other points (within ``tol`` px in x and
-   in y) wins, and the estimate is the mean of its supporters. The background's points
-   move together; the diver's (legs, fins, body) scatter and move differently, so they
-   lose even as a large minority. (A forward-backward check would double the cost; the
-   consensus rejects the same outliers.) The answer counts when at least ``min_points``
-   points, and ``min_agree`` of those tracked, agree.
-4. Otherwise there is no measurement (None; the detector keeps its offset). In hazy
-   open water that is most frames (a measurement in 3-7 % of ocean_toward and
-   ocean_diagonal frames, 93-100 % in the pool and kelp scenes): the few points that
-   pass are particles, god rays and the diver, so a shift they agree on is noise, and
-   phase correlation there follows the particles and the diver; measured against the
-   geometric motion, "no measurement" was the better guess (the camera moves little
-   within a window). ``fallback="pc"`` uses phase
-   correlation instead, Hann window with Gaussian holes at the ``exclude`` discs, for
-   footage whose only texture is one-directional (lane markers without tile corners).
-
-``last_source`` says which one produced the last answer ("lk", "pc" or "none"). Cost
-on the 96x72 image: about 0.2 ms CPU per frame (phase correlation: 0.07 ms).
-
-The detector's default is still ``pc``: its kick map rejects a rigid textured object
-crossing the view only while phase correlation follows that object (with the true camera
-motion such a patch scores above the map threshold), so ``lk`` waits for the detector
-to reject rigid movers on its own.
+``method="pc"``: phase correlation of the whole frame (None below ``min_response``).
+``method="lk"``: one best-textured point per ``grid`` cell (minimum eigenvalue of the
+structure tensor at least ``min_eig``; points inside the ``exclude`` discs dropped),
+one-way pyramidal Lucas-Kanade from the previous frame on 8-bit copies stretched to a
+grey-level std of about ``STRETCH_SD``, and the flow supported by the most points (within
+``tol`` px in x and y) averaged over its supporters; an answer needs ``min_points`` points
+and ``min_agree`` of those tracked to agree, else ``fallback`` ("none" or "pc", Hann window
+with holes at the discs). ``last_source`` says which produced the last answer ("lk", "pc"
+or "none"). Why it is built so: docs/detector.md, "egomotion".
 """
 
 from __future__ import annotations

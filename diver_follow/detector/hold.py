@@ -1,19 +1,13 @@
-"""Holding a kick detection between kicks: a median-flow box tracker (pure OpenCV/numpy).
+"""Holding a kick detection between kicks: a median-flow box tracker (pure OpenCV/numpy),
+and the detector's hold stage.
 
-The kick finds the diver and tells it from other moving things, but a real diver glides,
-turns and kicks slowly, so the kick evidence comes and goes. ``KickHold`` follows the
-image region of a confirmed kick detection with pyramidal Lucas-Kanade optical flow
-(the median-flow idea of Kalal et al.: Shi-Tomasi corners inside the box, tracked forward
-and backward, those with a small forward-backward error vote, the box moves by their
-median displacement) and reports it while the kick is away. It never starts a hold on its
-own: a hold starts only from ``confirm`` kick detections near one another within
+``KickHold`` follows the image region of a confirmed kick detection with pyramidal
+Lucas-Kanade optical flow (Shi-Tomasi corners inside the box, tracked forward and
+backward; those with a small forward-backward error vote; the box moves by their median
+displacement). A hold starts only from ``confirm`` kick detections near one another within
 ``confirm_s``; it ends when the flow fails, when the box leaves the image, or when no kick
-has been seen inside it for ``max_s`` seconds. A new kick detection re-centres the hold
-(a kick far from the hold starts a new one once confirmed).
-
-Why by hand: OpenCV's own MedianFlow/CSRT trackers live in opencv-contrib, which the
-package does not depend on; what is needed here is about forty lines on top of
-``goodFeaturesToTrack`` and ``calcOpticalFlowPyrLK``.
+has been seen inside it for ``max_s`` seconds; a new kick detection re-centres it.
+``HoldStage`` runs it on the map mode's results. Why: docs/detector.md, "hold".
 """
 
 from __future__ import annotations
