@@ -86,7 +86,6 @@ class DirectionalDetector:
         self._ego = np.zeros(2)
         self._ego_exclude: list = []
         self._last_stamp = None
-        self._frame_dt = 0.0
         self._window = self._mode = self._hold = None
         self.last_status = "bootstrapping"
         self.last_metrics: dict[str, np.ndarray] = {}
@@ -178,13 +177,12 @@ class DirectionalDetector:
             if d is not None:
                 self._ego += (2.0 * d[0], 2.0 * d[1])
         frac = self._window.add(red, stamp, self._ego)
-        self._frame_dt = stamp - self._last_stamp if self._last_stamp is not None else 0.0
+        frame_dt = stamp - self._last_stamp if self._last_stamp is not None else 0.0
         self._last_stamp = stamp
         t2 = tic()
-        res, stages = self._analyse(stamp, frac, tic)
+        res, det, stages = self._analyse(stamp, frac, frame_dt, tic)
         if res is not None and self._hold is not None and cfg.hold_max_s > 0:
-            self._hold.apply(img, res, self.last_metrics.get("map"), cfg.hold_max_s,
-                             cfg.hold_confirm)
+            self._hold.apply(img, res, det.cues.get("map"), cfg.hold_max_s, cfg.hold_confirm)
         self._ego_exclude = self._exclusions(res, img.shape)
         self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **stages, "total": tic() - t0}
         return res
@@ -226,11 +224,14 @@ class DirectionalDetector:
                 status = f"frame gap of {smp.gap:.2f} s in the window (limit {max_gap:.2f} s)"
         return status, bt
 
-    def _analyse(self, stamp: float, frac: tuple, tic) -> tuple[SpectraResult | None, dict]:
+    def _analyse(self, stamp: float, frac: tuple, frame_dt: float, tic):
+        """(result, the mode's Detections, stage times) of the newest frame (taken
+        ``frame_dt`` s after the previous one, stored shifted by ``frac``); (None, None, {})
+        while bootstrapping."""
         cfg, g = self.cfg, self._geo
         smp = self._window.samples(stamp)
         if smp is None:
-            return None, {}
+            return None, None, {}
         spec = self._window.operator_spectra(smp, tic)
         tc = tic()
         status, bt = self._status(smp)
@@ -243,7 +244,7 @@ class DirectionalDetector:
         fs = FrameSpectra(samples=smp, amp=np.ascontiguousarray(spec["ampt"].T),
                           metrics=measure(spec["ampt"], spec["a2t"]), valid=spec["valid"],
                           bands=bt, end_work=gt["end"] + np.asarray(frac), frac=frac,
-                          resolvable=status == STATUS_OK, frame_dt=self._frame_dt,
+                          resolvable=status == STATUS_OK, frame_dt=frame_dt,
                           measure=measure)
         if isinstance(self._mode, KickMapMode):
             self._mode.keep_maps = self.keep_maps
@@ -263,7 +264,7 @@ class DirectionalDetector:
             amplitude=det.amp, band_energy=det.band_energy, ratio=det.ratio,
             similarity=det.similarity, kick_hz=det.kick_hz, score=det.score,
             candidates=det.candidates, frame_rate=smp.rate, status=status, maps=det.maps)
-        return res, {"gather": spec["gather"], "fft": spec["fft"], "score": tic() - tc}
+        return res, det, {"gather": spec["gather"], "fft": spec["fft"], "score": tic() - tc}
 
 
 def build_reference(frames: Sequence[np.ndarray], stamps: Sequence[float], roi,
