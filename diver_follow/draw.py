@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from diver_follow.params import build_config
-from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
+from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
                                   direction_set)
 
 

@@ -84,7 +84,7 @@ def runtime_imports_of_tools(graph: dict[str, set[str]]) -> list[tuple[str, str]
 def test_the_graph_sees_the_package():
     g = import_graph()
     assert "diver_follow.nodes.detector" in g and "diver_follow.tools.cli" in g
-    assert "diver_follow.spectra" in g["diver_follow.pipeline"]
+    assert "diver_follow.detector" in g["diver_follow.pipeline"]
     assert "diver_follow.footage.truth" in g["diver_follow.bags"]   # a relative import
 
 

@@ -28,6 +28,8 @@ SYSTEM = {
 }
 
 SLOW = {
+    "test_detector_bags.py",
+    "test_detector_paper.py",
     "test_bags.py::test_round_trip_with_rosbags",
     "test_control.py::test_fuzz_never_nan_always_in_range",
     "test_detector_input.py::test_a_result_with_a_non_finite_number_is_dropped_and_counted",
@@ -72,7 +74,6 @@ SLOW = {
     "test_spectra.py::test_ego_motion_ignores_a_bright_bubble_sweeping_across_open_water",
     "test_spectra.py::test_kick_frequency_within_one_bin",
     "test_spectra.py::test_kicking_patch_found_along_each_direction_by_the_map",
-    "test_spectra.py::test_kicking_patch_found_along_each_direction_combined",
     "test_spectra.py::test_negatives_give_no_candidates",
     "test_spectra.py::test_paper_layout_modes",
     "test_spectra.py::test_reset_on_resolution_change_and_time_going_back",

@@ -50,7 +50,7 @@ from diver_follow.control import Estimate, ServoController, default_config
 from diver_follow.footage import render_scene
 from diver_follow.image import to_luminance
 from diver_follow.pipeline import candidates_from_spectra
-from diver_follow.spectra import DetectorConfig, DirectionalDetector
+from diver_follow.detector import DetectorConfig, DirectionalDetector
 from diver_follow.tools.evaluate import evaluate, truth_frames
 from diver_follow.tools.nodeprocs import CAMERA, ros_env, start_nodes, stop_nodes, wait_for
 from diver_follow.tools.offline import run_frames
@@ -220,7 +220,7 @@ def measure_pipeline(msgs, cfg=None, frames: int = 100, fps: float = 10.0,
         for k, v in det.timing.items():
             if k == "total":
                 continue
-            if k not in acc:             # a stage spectra.py added since
+            if k not in acc:             # a stage the detector added since
                 acc[k], extra = [0.0] * len(core), extra + [k]
             acc[k].append(v)
         acc["candidates"].append(t3 - t2)
@@ -396,7 +396,8 @@ def profile_detector(msgs, frames: int = 40, top: int = 10) -> dict:
         return f"{Path(fname).name}:{func}" if fname != "~" else func
 
     def ours(key):
-        return key[0].endswith(("spectra.py", "image.py"))
+        path = key[0].replace("\\", "/")
+        return "/diver_follow/detector/" in path or path.endswith("/diver_follow/image.py")
 
     def via_of(key):
         for _ in range(4):      # up through numpy's wrappers to our function
@@ -482,7 +483,7 @@ def print_core(c: dict) -> None:
                        p["peak_over_base_mb"]])
     _table(f"1. per-stage cost, ms/frame, one thread (medians of {c['frames_measured']} frames "
            "after the first full window; pool_across frames, 10 fps stamps). Stages: wall "
-           "clock (spectra.py's own timing); core = to_luminance + DirectionalDetector.process"
+           "clock (the detector's own timing); core = to_luminance + DirectionalDetector.process"
            ", wall and process CPU time; f/s from CPU time; all = core + candidates + tracker"
            " + servo", ["size", "enc", "K"] + [s[:8] for s in stages]
            + ["core wall", "core cpu", "core f/s", "cands", "tracker", "servo", "all f/s",
@@ -518,7 +519,7 @@ def print_core(c: dict) -> None:
            "most own time", ["function", "called from", "own ms", "cum ms", "calls/frame"],
            [[r["function"], r["via"], r["own_ms"], r["cum_ms"], r["calls"]]
             for r in c["profile"]["own"]])
-    _table("1d. the same, spectra.py / image.py functions by cumulative time",
+    _table("1d. the same, detector package / image.py functions by cumulative time",
            ["function", "cum ms", "own ms", "calls/frame"],
            [[r["function"], r["cum_ms"], r["own_ms"], r["calls"]]
             for r in c["profile"]["cum"]])

@@ -19,7 +19,7 @@ from diver_follow.bags import BagError, read_truth
 from diver_follow.config_tables import check_file, render_yaml
 from diver_follow.params import ParamError, build_config
 from diver_follow.pipeline import core_values, load_node_params
-from diver_follow.spectra import (DETECTOR_PARAMS, DetectorConfig, build_reference,
+from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, build_reference,
                                   save_reference)
 from diver_follow.tools import dataset, kickrate, separation
 from diver_follow.tools.bench import run_bench, setup_peer_venv

@@ -36,7 +36,7 @@ import cv2
 
 from diver_follow.footage import SCENES, render_scene
 from diver_follow.pipeline import Pipeline
-from diver_follow.spectra import STATUS_NO_CANDIDATE, STATUS_OK
+from diver_follow.detector import STATUS_NO_CANDIDATE, STATUS_OK
 from diver_follow.tools.evaluate import EvalError, GTFrame, evaluate, public, read_ground_truth
 from diver_follow.tools.separation import RegionSampler, separation
 from diver_follow.tools.offline import detector_window, run_frames

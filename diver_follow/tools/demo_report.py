@@ -14,7 +14,7 @@ from diver_follow.bags import iter_images, open_bag, read_truth
 from diver_follow.draw import draw_track, draw_truth
 from diver_follow.params import build_config
 from diver_follow.pipeline import core_values, load_node_params
-from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+from diver_follow.detector import DETECTOR_PARAMS, DetectorConfig
 from diver_follow.tools.evaluate import evaluate, format_report, truth_frames
 from diver_follow.tools.offline import TrackRun, detector_window, write_csv, write_plot
 

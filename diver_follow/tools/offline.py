@@ -21,7 +21,7 @@ from diver_follow.bags import BagError, open_bag
 from diver_follow.draw import draw_spectra, draw_track, draw_truth
 from diver_follow.params import build_config
 from diver_follow.pipeline import Pipeline, core_values, load_node_params
-from diver_follow.spectra import DETECTOR_PARAMS, DetectorConfig
+from diver_follow.detector import DETECTOR_PARAMS, DetectorConfig
 from diver_follow.tools.evaluate import acquire_after_window
 from diver_follow.tools.sources import boxes_for, open_source, to_luminance, truth_boxes
 

@@ -1,19 +1,13 @@
-"""Holding a kick detection between kicks: a median-flow box tracker (pure OpenCV/numpy).
+"""Holding a kick detection between kicks: a median-flow box tracker (pure OpenCV/numpy),
+and the detector's hold stage.
 
-The kick finds the diver and tells it from other moving things, but a real diver glides,
-turns and kicks slowly, so the kick evidence comes and goes. ``KickHold`` follows the
-image region of a confirmed kick detection with pyramidal Lucas-Kanade optical flow
-(the median-flow idea of Kalal et al.: Shi-Tomasi corners inside the box, tracked forward
-and backward, those with a small forward-backward error vote, the box moves by their
-median displacement) and reports it while the kick is away. It never starts a hold on its
-own: a hold starts only from ``confirm`` kick detections near one another within
+``KickHold`` follows the image region of a confirmed kick detection with pyramidal
+Lucas-Kanade optical flow (Shi-Tomasi corners inside the box, tracked forward and
+backward; those with a small forward-backward error vote; the box moves by their median
+displacement). A hold starts only from ``confirm`` kick detections near one another within
 ``confirm_s``; it ends when the flow fails, when the box leaves the image, or when no kick
-has been seen inside it for ``max_s`` seconds. A new kick detection re-centres the hold
-(a kick far from the hold starts a new one once confirmed).
-
-Why by hand: OpenCV's own MedianFlow/CSRT trackers live in opencv-contrib, which the
-package does not depend on; what is needed here is about forty lines on top of
-``goodFeaturesToTrack`` and ``calcOpticalFlowPyrLK``.
+has been seen inside it for ``max_s`` seconds; a new kick detection re-centres it.
+``HoldStage`` runs it on the map mode's results. Why: docs/detector.md, "hold".
 """
 
 from __future__ import annotations
@@ -23,6 +17,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from diver_follow.detector.config import STATUS_NO_CANDIDATE, STATUS_OK
 
 #: the hold tracks on the luminance reduced to at most this width (px)
 HOLD_WIDTH = 320
@@ -152,3 +148,63 @@ class KickHold:
         self.state = st
         self._prev = small
         return out
+
+
+def kick_box(res, k: int, smap: np.ndarray | None) -> tuple[float, float, float, float, float]:
+    """(x, y, w, h, score) in source px of candidate ``k`` of result ``res``: its centre and
+    1.5 x the bounding box of the smoothed map ``smap``'s blob above half its peak (a
+    quarter of the image's smaller side without a map), clipped to 8-60 % of the image."""
+    w, h = res.image_size
+    x, y = (float(v) for v in res.centre[k])
+    bw = bh = 0.25 * min(w, h)
+    if smap is not None:
+        mh, mw = smap.shape
+        mx = min(mw - 1, max(0, int(round(x * mw / w - 0.5))))
+        my = min(mh - 1, max(0, int(round(y * mh / h - 0.5))))
+        peak = float(smap[my, mx])
+        if peak > 0:
+            mask = (smap >= 0.5 * peak).astype(np.uint8)
+            _, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            if lab[my, mx] > 0:
+                _, _, cw, ch, _ = stats[lab[my, mx]]
+                bw, bh = 1.5 * cw * w / mw, 1.5 * ch * h / mh
+    lo, hi = 0.08 * min(w, h), 0.6 * max(w, h)
+    return (x, y, min(hi, max(lo, bw)), min(hi, max(lo, bh)), float(res.score[k]))
+
+
+class HoldStage:
+    """The hold stage of the map mode: feeds each result's kick candidates to a
+    ``KickHold`` and adds the held region as the last candidate when no kick is inside it,
+    on the nearest free anchor's operator in the direction of the last kick."""
+
+    def __init__(self, geo, max_s: float, confirm: int):
+        self.geo = geo
+        self.hold = KickHold(max_s, confirm)
+        self.direction = 0
+
+    def apply(self, luminance: np.ndarray, res, smap: np.ndarray | None,
+              max_s: float, confirm: int) -> None:
+        """Step the hold on source frame ``luminance`` and change ``res`` in place (its
+        candidates, the held operator's centre and score, ``status``)."""
+        hold, g = self.hold, self.geo
+        hold.max_s, hold.confirm = max_s, confirm
+        kicks = [kick_box(res, int(k), smap) for k in res.candidates]
+        if len(res.candidates):
+            self.direction = int(res.direction[res.candidates[0]])
+        st = hold.step(luminance, res.stamp, kicks)
+        if st is None:
+            return
+        w, h = res.image_size
+        sx, sy = g.work_size[0] / w, g.work_size[1] / h
+        dist = np.hypot(g.anchors[:, 0] - st.cx * sx, g.anchors[:, 1] - st.cy * sy)
+        dist[[int(k) // g.num_dirs for k in res.candidates]] = np.inf
+        a = int(np.argmin(dist))
+        if not np.isfinite(dist[a]):
+            return
+        k = a * g.num_dirs + min(self.direction, g.num_dirs - 1)
+        age = max(0.0, res.stamp - st.kick_stamp)
+        res.centre[k] = (st.cx, st.cy)
+        res.score[k] = np.float32(st.kick_score * max(0.1, 1.0 - age / max_s))
+        res.candidates = np.append(res.candidates, np.int32(k)).astype(np.int32)
+        if res.status == STATUS_NO_CANDIDATE:
+            res.status = STATUS_OK
