@@ -31,6 +31,7 @@ def test_demo_end_to_end(tmp_path):
     assert counts["/cmd_thrust"] > 50
     assert "hit rate after acquisition" in text and "image to thrust" in text
     assert "detector=0, tracker=0, servo=0" in text
+    assert "commands zeroed while tracking: 0" in text
     for name in ("demo.mp4", "demo.png", "track.csv", "detector.log"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert (out / "outputs" / "metadata.yaml").is_file()
@@ -47,6 +48,7 @@ def test_sim_demo_writes_its_own_video_plot_and_a_small_recording(tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     text = r.stdout
     assert "demo --sim: OK" in text
+    assert "commands zeroed while tracking: 0" in text
     for name in ("sim.mp4", "sim.png", "sim_track.csv"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
         assert str(out / name) in text, f"{name}: its path is printed"

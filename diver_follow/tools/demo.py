@@ -24,7 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 
 from diver_follow.bags import BagError
-from diver_follow.tools.demo_report import analyse
+from diver_follow.tools.demo_report import analyse, zeroed_line, zeroed_while_tracking
 from diver_follow.tools.nodeprocs import (CAMERA, OUTPUTS, prepare_run, spin_until,
                                           start_nodes, stop_nodes, wait_for)
 from diver_follow.tools.outputs import shipped_bag
@@ -136,8 +136,8 @@ def _latency(sent, arr, after=None) -> dict | None:
 
 def report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall) -> int:
     """Print the demo's report (counts, ``demo_report.analyse``, latency in ms, exit
-    codes); 0 if the spectra, track and thrust topics all carried messages and every node
-    exited cleanly, else 1."""
+    codes); 0 if the spectra, track and thrust topics all carried messages, the servo
+    zeroed no command while tracking, and every node exited cleanly, else 1."""
     print("\n=== diver-follow demo ===")
     print(f"replayed {bag}: " + ", ".join(f"{t} {n}" for t, n in stats.published.items())
           + f" messages in {wall:.1f} s")
@@ -157,9 +157,11 @@ def report(bag, out, rec_path, stats, counts, codes, sent, arrivals, wall) -> in
         if lt:
             print(f"  {label:17s} median {lt['median_ms']:.1f}  p99 {lt['p99_ms']:.1f} "
                   f"(n={lt['n']})")
+    zeroed = zeroed_while_tracking(rec_path)
+    print(zeroed_line(zeroed))
     print("node exit codes: " + ", ".join(f"{n}={c}" for n, c in codes.items()))
     needed = ("/diver/spectra", "/diver/track", "/cmd_thrust")  # position: only if tracked
-    ok = (all(counts.get(t, 0) > 0 for t in needed)
+    ok = (all(counts.get(t, 0) > 0 for t in needed) and zeroed == 0
           and all(c in (0, -2, 130) for c in codes.values()))
     print("demo: OK" if ok else "demo: FAILED (see the logs in the output folder)")
     return 0 if ok else 1

@@ -96,6 +96,29 @@ def thrust_summary(rec_path) -> dict:
     return out
 
 
+def zeroed_while_tracking(rec_path) -> int | None:
+    """The servo's ``commands_zeroed_while_tracking`` counter at the end of the recording
+    (its last /diagnostics report): commands an enabled servo did not servo on while it
+    held a fresh ``tracking`` estimate. None when the recording has no servo report."""
+    last = None
+    for _, msg in read_messages(rec_path, "/diagnostics"):
+        for st in msg.status:
+            if st.name.split(":")[0].strip() != "servo":
+                continue
+            for kv in st.values:
+                if kv.key == "commands_zeroed_while_tracking":
+                    try:
+                        last = int(kv.value)
+                    except ValueError:
+                        pass
+    return last
+
+
+def zeroed_line(n: int | None) -> str:
+    return "commands zeroed while tracking: " + ("unknown (no servo diagnostics recorded)"
+                                                  if n is None else str(n))
+
+
 def analyse(bag, rec_path, out_dir) -> dict:
     """Score the recording ``rec_path`` against ``bag``'s ground truth and write
     ``track.csv``, ``demo.png`` and ``demo.mp4`` into ``out_dir``; returns {lines (the

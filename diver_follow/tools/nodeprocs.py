@@ -20,6 +20,7 @@ OUTPUTS = {                    # the nodes' output topics and their types
     "/diver/track": "diagnostic_msgs/msg/DiagnosticArray",
     "/diver/position": "geometry_msgs/msg/PointStamped",
     "/cmd_thrust": "geometry_msgs/msg/WrenchStamped",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 
 

@@ -32,7 +32,8 @@ from diver_follow import wire
 from diver_follow.draw import draw_track, draw_truth
 from diver_follow.nodes.common import CAMERA_QOS, STREAM_QOS
 from diver_follow.tools.demo_report import (kick_band, read_messages, recorded_tracks,
-                                            rows_from_tracks, thrust_summary)
+                                            rows_from_tracks, thrust_summary, zeroed_line,
+                                            zeroed_while_tracking)
 from diver_follow.tools.nodeprocs import (CAMERA, OUTPUTS, prepare_run, spin_until,
                                           start_nodes, stop_nodes, wait_for)
 from diver_follow.tools.offline import TrackRun, write_csv, write_plot
@@ -209,7 +210,7 @@ def write_plot_and_csv(out: Path, rec_path: Path, best) -> tuple[Path, Path]:
 def report(out, rec_path, counts, codes, watcher=None) -> int:
     """Print the closed-loop report (counts, how well the diver stayed in view, thrust,
     what was written); 0 if the spectra, track, thrust and truth topics all carried
-messages, else 1."""
+    messages and the servo zeroed no command while tracking, else 1."""
     print("\n=== diver-follow demo --sim ===")
     for t in list(SIM_TOPICS) + ["/diver/spectra"]:
         note = " (counted, not recorded)" if t == "/diver/spectra" else ""
@@ -240,6 +241,8 @@ messages, else 1."""
     if th["n"]:
         print(f"thrust commands: {th['n']}, all finite: {th['all_finite']}; yaw range "
               f"[{th['yaw'][0]:+.2f}, {th['yaw'][1]:+.2f}]")
+    zeroed = zeroed_while_tracking(rec_path)
+    print(zeroed_line(zeroed))
     print("node exit codes: " + ", ".join(f"{n}={c}" for n, c in codes.items()))
     csv_path, png = write_plot_and_csv(Path(out), rec_path,
                                        watcher.best if watcher is not None else None)
@@ -249,6 +252,6 @@ messages, else 1."""
     print(f"plot: {png}; track CSV: {csv_path}")
     print(f"recording: {rec_path} ({_bag_mib(rec_path):.1f} MiB); node logs: {out}/*.log")
     ok = all(counts.get(t, 0) > 0 for t in ("/diver/spectra", "/diver/track", "/cmd_thrust",
-                                            TRUTH))
+                                            TRUTH)) and zeroed == 0
     print("demo --sim: OK" if ok else "demo --sim: FAILED")
     return 0 if ok else 1
