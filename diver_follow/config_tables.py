@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from diver_follow.params import ParamError, ParamSpec, build_config, yaml_block
+from diver_follow.params import ParamError, ParamSpec, build_config, flatten, yaml_block
 
 DETECTOR_NODE_PARAMS = [
     ParamSpec("input", "raw", "which camera topic to read: raw = 'image' (sensor_msgs/Image), "
@@ -78,11 +78,26 @@ def node_tables() -> dict[str, list[tuple[list[ParamSpec], type]]]:
     return tables
 
 
+# The keys an operator tunes, per node, in the YAML's first section; the rest are advanced.
+OPERATOR_KEYS: dict[str, tuple[str, ...]] = {
+    "detector": ("input", "publish_debug_image", "work_width", "window_s",
+                 "band_lo_hz", "band_hi_hz", "scoring", "min_amplitude",
+                 "map_threshold", "max_candidates", "ego_motion"),
+    "tracker": ("publish_rate", "frame_id", "state_model", "meas_noise_px", "max_speed_px_s",
+                "gate_chi2", "confirm_hits", "predict_timeout", "lost_timeout",
+                "forget_timeout", "reacquire_min_similarity"),
+    "servo": ("enabled_at_start", "vertical_axis", "setpoint_x", "setpoint_y",
+              "surge_setpoint", "stale_timeout", "ramp_down_time", "yaw.kp", "yaw.ki",
+              "yaw.kd", "heave.kp", "heave.ki", "heave.kd", "surge.kp", "surge.ki"),
+    "sim": ("scene", "seed", "fps", "width", "height", "max_yaw_rate", "max_pitch_rate",
+            "max_heave_speed", "max_surge_speed", "command_timeout"),
+}
+
 HEADER = """\
-# diver_follow parameters: one block per node, one comment per key (meaning; unit;
-# range; default). Generated from the tables in the code by `diver-follow params`; a
-# test keeps this file equal to them. Write floats with a decimal point (the nodes also
-# accept an integer for a float, other ROS tools may not).
+# diver_follow parameters, per node: the keys an operator tunes (meaning; unit; range), then
+# the advanced ones; every key is described by `ros2 param describe /<node> <key>`. Generated
+# by `diver-follow params` from the tables in the code (a test keeps them equal). Dotted names
+# (`yaw.kp`) may also be nested (`yaw: {kp: 1.2}`). Write floats with a decimal point.
 """
 
 
@@ -90,7 +105,7 @@ def render_yaml() -> str:
     out = [HEADER]
     for node, tables in node_tables().items():
         specs = [s for t, _ in tables for s in t]
-        out.append(yaml_block(node, specs))
+        out.append(yaml_block(node, specs, OPERATOR_KEYS.get(node, ())))
     return "\n".join(out)
 
 
@@ -138,6 +153,7 @@ def check_file(path) -> None:
             values = {}
         if not isinstance(values, dict):
             raise ParamError(f"{key}.ros__parameters must be a mapping of names to values")
+        values = flatten(values)  # yaw: {kp: ..} -> yaw.kp, as rclpy reads it
         targets = list(tables) if node == "/**" else [node]
         known = {s.name for n in targets for t, _ in tables[n] for s in t}
         unknown = unknown_keys(values, known)

@@ -146,25 +146,78 @@ def _check_number(spec: ParamSpec, value: float, label: str | None = None) -> No
                          if spec.unit else f"{label}: {value!r} is above the maximum {spec.hi:g}")
 
 
+def flatten(values: dict[str, Any] | None, prefix: str = "") -> dict[str, Any]:
+    """Nested mappings as dotted names: ``{"yaw": {"kp": 1.0}}`` -> ``{"yaw.kp": 1.0}``
+    (how rclpy names a parameter nested in YAML); dotted keys pass through."""
+    out: dict[str, Any] = {}
+    for key, value in (values or {}).items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def prefixed(prefix: str, specs: Sequence[ParamSpec], label: str = "",
+             **defaults: Any) -> list[ParamSpec]:
+    """The rows of ``specs`` named ``prefix.<name>`` (one table reused per group, as
+    control_toolbox's PidROS names ``yaw.kp``), each description led by ``label: `` when
+    given, with ``defaults`` replacing some defaults."""
+    unknown = sorted(set(defaults) - {s.name for s in specs})
+    if unknown:
+        raise TypeError(f"{prefix}: no row named {', '.join(unknown)}")
+    return [dataclasses.replace(s, name=f"{prefix}.{s.name}",
+                                description=f"{label}: {s.description}" if label
+                                else s.description,
+                                default=defaults.get(s.name, s.default)) for s in specs]
+
+
+_MISSING = object()
+
+
+def param_value(cfg: Any, name: str, default: Any = _MISSING) -> Any:
+    """The value of parameter ``name`` in a config (``yaw.kp`` -> ``cfg.yaw.kp``);
+    ``default`` (or AttributeError) when the config has no such field."""
+    try:
+        for part in name.split("."):
+            cfg = getattr(cfg, part)
+    except AttributeError:
+        if default is _MISSING:
+            raise
+        return default
+    return cfg
+
+
 def build_config(cls: type, specs: Sequence[ParamSpec], values: dict[str, Any] | None = None,
                  check: Callable[[Any], None] | None = None) -> Any:
     """Validate ``values`` (missing keys take defaults) and build the frozen ``cls``.
 
-    Unknown keys raise ParamError. ``check`` (or ``cls.check`` if it exists) runs the
-    cross-field rules on the built config and raises ParamError (or ValueError) with the
-    reason.
+    ``values`` may name nested parameters dotted (``"yaw.kp"``) or nested
+    (``{"yaw": {"kp": ..}}``); the rows of a group ``yaw.*`` become the field ``yaw`` of
+    ``cls``, of the class ``cls.__param_groups__["yaw"]``. Unknown keys raise ParamError.
+    ``check`` (or ``cls.check`` if it exists) runs the cross-field rules on the built
+    config and raises ParamError (or ValueError) with the reason.
     """
-    values = dict(values or {})
+    values = flatten(values)
     by_name = {s.name: s for s in specs}
     unknown = sorted(set(values) - set(by_name))
     if unknown:
         raise ParamError(f"unknown parameter(s): {', '.join(unknown)}")
-    kwargs = {}
-    for spec in specs:
-        raw = values.get(spec.name, spec.default)
-        kwargs[spec.name] = validate_value(spec, raw)
     field_names = {f.name for f in dataclasses.fields(cls)}
-    kwargs = {k: v for k, v in kwargs.items() if k in field_names}
+    groups = getattr(cls, "__param_groups__", {})
+    kwargs: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    for spec in specs:
+        value = validate_value(spec, values.get(spec.name, spec.default))
+        group, _, leaf = spec.name.rpartition(".")
+        if group:
+            nested.setdefault(group, {})[leaf] = value
+        elif spec.name in field_names:
+            kwargs[spec.name] = value
+    for group, members in nested.items():
+        if group in groups and group in field_names:
+            kwargs[group] = groups[group](**members)
     cfg = cls(**kwargs)
     rule = check or getattr(cfg, "check", None)
     if rule is not None:
@@ -182,16 +235,41 @@ def defaults(specs: Sequence[ParamSpec]) -> dict[str, Any]:
 
 
 def config_class(name: str, specs: Sequence[ParamSpec], module: str, doc: str = "",
-                 namespace: dict[str, Any] | None = None) -> type:
+                 namespace: dict[str, Any] | None = None,
+                 groups: dict[str, type] | None = None) -> type:
     """A frozen dataclass ``name`` with one field per spec, in table order: the spec's
-    type (a list parameter as a tuple) and default. ``namespace`` adds methods and
-    properties (e.g. ``check``); ``module`` is the ``__module__`` it reports."""
+    type (a list parameter as a tuple) and default. Rows named ``group.leaf`` make one
+    field ``group`` of class ``groups[group]`` (a frozen dataclass whose fields are exactly
+    the group's leaves; TypeError otherwise), defaulting to the rows' defaults.
+    ``namespace`` adds methods and properties (e.g. ``check``); ``module`` is the
+    ``__module__`` it reports."""
     types = {bool: bool, int: int, float: float, str: str, list: tuple}
-    fields = [(s.name, types[s.kind],
-               dataclasses.field(default=tuple(s.default) if s.kind is list else s.default))
-              for s in specs]
-    cls = dataclasses.make_dataclass(name, fields, frozen=True,
-                                     namespace={"__module__": module, **(namespace or {})})
+    groups = dict(groups or {})
+    fields: list[Any] = []
+    members: dict[str, dict[str, Any]] = {}
+    for s in specs:
+        group, _, leaf = s.name.rpartition(".")
+        default = tuple(s.default) if s.kind is list else s.default
+        if not group:
+            fields.append((s.name, types[s.kind], dataclasses.field(default=default)))
+            continue
+        if group not in groups:
+            raise TypeError(f"{name}: no class given for the group of {s.name!r}")
+        if group not in members:
+            members[group] = {}
+            fields.append(group)  # filled in below, in table order
+        members[group][leaf] = default
+    for i, f in enumerate(fields):
+        if isinstance(f, str):
+            gcls = groups[f]
+            want = sorted(g.name for g in dataclasses.fields(gcls))
+            if want != sorted(members[f]):
+                raise TypeError(f"{name}.{f}: rows {sorted(members[f])} do not match the "
+                                f"fields of {gcls.__name__} {want}")
+            fields[i] = (f, gcls, dataclasses.field(default=gcls(**members[f])))
+    cls = dataclasses.make_dataclass(
+        name, fields, frozen=True,
+        namespace={"__module__": module, "__param_groups__": groups, **(namespace or {})})
     cls.__doc__ = doc or f"Immutable settings; one field per {name} parameter."
     return cls
 
@@ -266,14 +344,15 @@ class ParamBinding:
         self.config = build_config(cls, self.specs, start)
         _register_coercion(node, self.by_name)
         for spec in self.specs:
-            value = getattr(self.config, spec.name, start.get(spec.name, spec.default))
+            value = param_value(self.config, spec.name, start.get(spec.name, spec.default))
             node.declare_parameter(spec.name, _ros_value(spec, value), descriptor_for(spec),
                                    ignore_override=True)
         node.add_on_set_parameters_callback(self._on_set)
 
     def values(self) -> dict[str, Any]:
-        return {s.name: getattr(self.config, s.name) for s in self.specs
-                if hasattr(self.config, s.name)}
+        absent = object()
+        out = {s.name: param_value(self.config, s.name, absent) for s in self.specs}
+        return {k: v for k, v in out.items() if v is not absent}
 
     def _on_set(self, params):
         from rcl_interfaces.msg import SetParametersResult
@@ -313,7 +392,7 @@ class ParamBinding:
 def _register_coercion(node, by_name: dict[str, ParamSpec]) -> None:
     """One pre-set callback per node (rclpy concatenates the lists every pre-set callback
     returns, so a second one would duplicate each parameter): an integer set for a double
-    parameter (``ros2 param set /servo yaw_kp 1``) is stored as a double, so the declared
+    parameter (``ros2 param set /servo yaw.kp 1``) is stored as a double, so the declared
     type never changes. The tables of every binding on the node share it."""
     specs = getattr(node, "_diver_follow_specs", None)
     if specs is None:
@@ -373,19 +452,38 @@ def warn_unknown_parameters(node, tables: Sequence[Sequence[ParamSpec]]) -> list
     return lines
 
 
-def yaml_block(node_name: str, specs: Sequence[ParamSpec]) -> str:
-    """The YAML text for one node of config/diver_follow.yaml (a comment on every key)."""
+def yaml_block(node_name: str, specs: Sequence[ParamSpec], operator: Sequence[str] = (),
+               advanced_note: str = "") -> str:
+    """The YAML text for one node of config/diver_follow.yaml: the ``operator`` keys first,
+    each under a one-line comment (meaning; unit; range), then every other key under an
+    "advanced" heading, one line each. Nested names are written dotted (``yaw.kp: 1.2``),
+    which rclpy reads as the nested form. Raises ValueError for an operator key not in
+    ``specs``."""
     import textwrap
 
+    names = [s.name for s in specs]
+    missing = [k for k in operator if k not in names]
+    if missing:
+        raise ValueError(f"{node_name}: operator keys not in the table: {', '.join(missing)}")
     lines = [f"{node_name}:", "  ros__parameters:"]
     for s in specs:
-        text = s.describe().replace(f"default: {s.default!r}",
-                                    f"default: {_yaml_scalar(s.default)}")
+        if s.name not in operator:
+            continue
+        parts = [s.description] + ([s.unit] if s.unit else [])
+        if s.lo is not None or s.hi is not None:
+            parts.append(f"[{_fmt(s.lo)}, {_fmt(s.hi)}]")
+        if s.choices and not all(c in s.description for c in s.choices):
+            parts.append("one of: " + ", ".join(s.choices))
         if s.read_only:
-            text += "; read-only (start-up only)"
-        lines += textwrap.wrap(text, width=95, initial_indent="    # ",
+            parts.append("start-up only")
+        text = "; ".join(parts)
+        lines += textwrap.wrap(text, width=99, initial_indent="    # ",
                                subsequent_indent="    #   ")
         lines.append(f"    {s.name}: {_yaml_scalar(s.default)}")
+    rest = [s for s in specs if s.name not in operator]
+    if rest:
+        lines.append(f"    # ---- advanced{advanced_note} ----")
+        lines += [f"    {s.name}: {_yaml_scalar(s.default)}" for s in rest]
     return "\n".join(lines) + "\n"
 
 

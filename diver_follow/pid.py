@@ -45,7 +45,6 @@ def _clip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 
 
-
 @dataclass(frozen=True)
 class PIDGains:
     """Gains and limits of one PID axis (see the module docstring for the semantics).
@@ -68,28 +67,34 @@ class PIDGains:
     d_filter_tau: float = 0.0
     rate_limit: float = 0.0
 
-    def validate(self) -> None:
-        """Raise ValueError naming the first rule this set of gains breaks."""
+    def validate(self, prefix: str = "") -> None:
+        """Raise ValueError naming (as ``prefix + field``) the first rule the gains break."""
+        def n(name: str) -> str:
+            return prefix + name
+
         for name in ("kp", "ki", "kd", "kt", "deadband", "d_filter_tau", "rate_limit"):
             v = getattr(self, name)
             if not _finite(v) or v < 0.0:
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+                raise ValueError(f"{n(name)} must be finite and >= 0, got {v!r}")
         for name in ("i_min", "i_max", "u_min", "u_max"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or math.isnan(v):
-                raise ValueError(f"{name} must be a number, got {v!r}")
+                raise ValueError(f"{n(name)} must be a number, got {v!r}")
         if not self.i_min < self.i_max:
-            raise ValueError(f"i_min ({self.i_min:g}) must be < i_max ({self.i_max:g})")
+            raise ValueError(f"{n('i_min')} ({self.i_min:g}) must be < {n('i_max')} "
+                             f"({self.i_max:g})")
         if not self.u_min < self.u_max:
-            raise ValueError(f"u_min ({self.u_min:g}) must be < u_max ({self.u_max:g})")
+            raise ValueError(f"{n('u_min')} ({self.u_min:g}) must be < {n('u_max')} "
+                             f"({self.u_max:g})")
         if not self.i_min <= 0.0 <= self.i_max:
-            raise ValueError(f"[i_min, i_max] = [{self.i_min:g}, {self.i_max:g}] must contain 0"
-                             " (reset() sets the integral term to 0)")
+            raise ValueError(f"[{n('i_min')}, {n('i_max')}] = [{self.i_min:g}, "
+                             f"{self.i_max:g}] must contain 0 (reset() sets the integral "
+                             "term to 0)")
         if not self.u_min <= 0.0 <= self.u_max:
-            raise ValueError(f"[u_min, u_max] = [{self.u_min:g}, {self.u_max:g}] must contain 0"
-                             " (the watchdog commands 0)")
+            raise ValueError(f"[{n('u_min')}, {n('u_max')}] = [{self.u_min:g}, "
+                             f"{self.u_max:g}] must contain 0 (the watchdog commands 0)")
         if self.antiwindup not in ANTIWINDUP_STRATEGIES:
-            raise ValueError(f"antiwindup {self.antiwindup!r} is not one of "
+            raise ValueError(f"{n('antiwindup')} {self.antiwindup!r} is not one of "
                              + ", ".join(ANTIWINDUP_STRATEGIES))
 
     def tracking_gain(self) -> float:

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from diver_follow.config_tables import check_file, node_tables, render_yaml
-from diver_follow.params import ParamError
+from diver_follow.config_tables import OPERATOR_KEYS, check_file, node_tables, render_yaml
+from diver_follow.params import ParamError, flatten
 
 ROOT = Path(__file__).resolve().parent.parent
 YAML = ROOT / "config" / "diver_follow.yaml"
@@ -24,19 +24,38 @@ def test_every_key_has_a_comment_and_every_table_loads():
     tables = node_tables()
     assert set(doc) == set(tables)
     for node, tabs in tables.items():
-        keys = set(doc[node]["ros__parameters"])
+        keys = set(flatten(doc[node]["ros__parameters"]))
         assert keys == {s.name for t, _ in tabs for s in t}
+        assert 10 <= len(OPERATOR_KEYS[node]) <= 15, node
     lines = YAML.read_text().splitlines()
+    assert len(lines) <= 220                        # issue 13: at most half of 438 lines
+    node, advanced = None, False
     for i, ln in enumerate(lines):
-        if ln.startswith("    ") and not ln.strip().startswith("#") and ":" in ln:
-            assert lines[i - 1].strip().startswith("#"), f"no comment above {ln.strip()}"
+        if ln and not ln.startswith(" "):
+            node, advanced = ln.rstrip(":"), False
+        elif ln.strip().startswith("# ---- advanced"):
+            advanced = True
+        elif ln.startswith("    ") and not ln.strip().startswith("#"):
+            key = ln.split(":")[0].strip()
+            # the operator keys first, each under its comment; the others under the heading
+            assert advanced == (key not in OPERATOR_KEYS[node]), f"{node}.{key}"
+            if not advanced:
+                assert lines[i - 1].strip().startswith("#"), f"no comment above {key}"
     check_file(YAML)
 
 
 def test_check_file_names_node_and_key(tmp_path):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("servo:\n  ros__parameters:\n    yaw_kp: fast\n")
-    with pytest.raises(ParamError, match=r"servo\.yaw_kp: expected a number"):
+    bad.write_text("servo:\n  ros__parameters:\n    yaw.kp: fast\n")
+    with pytest.raises(ParamError, match=r"servo\.yaw\.kp: expected a number"):
+        check_file(bad)
+    bad.write_text("servo:\n  ros__parameters:\n    yaw:\n      kp: fast\n")   # nested
+    with pytest.raises(ParamError, match=r"servo\.yaw\.kp: expected a number"):
+        check_file(bad)
+    bad.write_text("servo:\n  ros__parameters:\n    surge:\n      u_min: 0.4\n"
+                   "      u_max: 0.1\n")                             # a cross-field rule
+    with pytest.raises(ParamError, match=r"servo\.surge\.u_min \(0\.4\) must be < "
+                                         r"surge\.u_max"):
         check_file(bad)
     bad.write_text("tracker:\n  ros__parameters:\n    no_such_key: 1\n")
     with pytest.raises(ParamError, match="tracker: unknown parameter"):
@@ -60,11 +79,14 @@ def test_check_file_rejects_a_misspelt_node_an_empty_file_and_a_bare_block(tmp_p
     bad.write_text("# only a comment\n")
     with pytest.raises(ParamError, match="is empty"):
         check_file(bad)
-    bad.write_text("servo:\n  yaw_kp: 1.0\n")
+    bad.write_text("servo:\n  yaw.kp: 1.0\n")
     with pytest.raises(ParamError, match="servo: no 'ros__parameters' block"):
         check_file(bad)
-    bad.write_text("servo:\n  ros__parameters:\n    yaw_kpp: 1.0\n")
-    with pytest.raises(ParamError, match="servo: unknown parameter 'yaw_kpp'.*'yaw_kp'"):
+    bad.write_text("servo:\n  ros__parameters:\n    yaw.kpp: 1.0\n")
+    with pytest.raises(ParamError, match=r"servo: unknown parameter 'yaw\.kpp'.*'yaw\.kp'"):
+        check_file(bad)
+    bad.write_text("servo:\n  ros__parameters:\n    yw:\n      kp: 1.0\n")   # nested
+    with pytest.raises(ParamError, match=r"servo: unknown parameter 'yw\.kp'.*'yaw\.kp'"):
         check_file(bad)
 
 

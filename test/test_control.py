@@ -15,7 +15,7 @@ import pytest
 from diver_follow.control import (MODES, PID, SERVO_PARAMS, Command, Estimate, PIDGains,
                                   ServoConfig, ServoController, ServoLoop, default_config)
 from diver_follow.stamps import JUMP_CONFIRM
-from diver_follow.params import ParamError, build_config
+from diver_follow.params import ParamError, build_config, param_value
 
 W, H = 768, 576
 INF = math.inf
@@ -224,23 +224,25 @@ def test_bad_bounds_rejected():
     assert pid.gains.u_max == 1.0                     # old gains kept
     # Through the parameter table: cross-field rules from ServoConfig.check().
     with pytest.raises(ParamError, match="i_min"):
-        build_config(ServoConfig, SERVO_PARAMS, {"yaw_i_min": 0.3, "yaw_i_max": 0.1})
-    with pytest.raises(ParamError, match=r"i_min \(0\) must be < i_max"):
-        build_config(ServoConfig, SERVO_PARAMS, {"yaw_i_min": 0.0, "yaw_i_max": 0.0})
-    with pytest.raises(ParamError, match="u_min"):
-        build_config(ServoConfig, SERVO_PARAMS, {"heave_u_min": 0.0, "heave_u_max": 0.0})
+        build_config(ServoConfig, SERVO_PARAMS, {"yaw.i_min": 0.3, "yaw.i_max": 0.1})
+    with pytest.raises(ParamError, match=r"yaw\.i_min \(0\) must be < yaw\.i_max"):
+        build_config(ServoConfig, SERVO_PARAMS, {"yaw.i_min": 0.0, "yaw.i_max": 0.0})
+    with pytest.raises(ParamError, match=r"heave\.u_min"):
+        build_config(ServoConfig, SERVO_PARAMS, {"heave.u_min": 0.0, "heave.u_max": 0.0})
     with pytest.raises(ParamError, match="stale_timeout"):
         build_config(ServoConfig, SERVO_PARAMS, {"stale_timeout": 0.02, "rate": 20.0})
     with pytest.raises(ParamError):                   # table range
-        build_config(ServoConfig, SERVO_PARAMS, {"yaw_kp": -1.0})
+        build_config(ServoConfig, SERVO_PARAMS, {"yaw.kp": -1.0})
     cfg = default_config()
     with pytest.raises(ValueError, match="sign"):
         dataclasses.replace(cfg, yaw_sign=0).check()
     with pytest.raises(ValueError, match="u_min"):
-        dataclasses.replace(cfg, surge_u_min=0.4, surge_u_max=0.1).check()
+        dataclasses.replace(cfg, surge=dataclasses.replace(cfg.surge, u_min=0.4,
+                                                            u_max=0.1)).check()
     servo = ServoController(cfg)
     with pytest.raises(ValueError):
-        servo.set_config(dataclasses.replace(cfg, yaw_i_min=0.5, yaw_i_max=-0.5))
+        servo.set_config(dataclasses.replace(
+            cfg, yaw=dataclasses.replace(cfg.yaw, i_min=0.5, i_max=-0.5)))
     assert servo.config is cfg
 
 
@@ -331,21 +333,29 @@ def test_reset():
 def test_table_matches_config():
     names = [s.name for s in SERVO_PARAMS]
     assert len(names) == len(set(names))
-    assert names == [f.name for f in dataclasses.fields(ServoConfig)]
+    fields = [f.name for f in dataclasses.fields(ServoConfig)]
+    assert fields == ["yaw", "heave", "surge"] + [n for n in names if "." not in n]
     cfg = build_config(ServoConfig, SERVO_PARAMS, {})
+    assert all(param_value(cfg, s.name) == s.default for s in SERVO_PARAMS)
+    assert isinstance(cfg.yaw, PIDGains) and cfg.axis_gains("heave") is cfg.heave
     cfg.check()
     assert cfg == default_config()
     assert (cfg.setpoint_x, cfg.setpoint_y, cfg.enabled_at_start) == (0.5, 0.5, False)
     for axis in ("yaw", "heave", "surge"):
         for suffix in ("kp", "ki", "kd", "i_min", "i_max", "u_min", "u_max", "antiwindup",
                        "kt", "deadband", "d_filter_tau", "rate_limit"):
-            assert f"{axis}_{suffix}" in names
+            assert f"{axis}.{suffix}" in names
     for s in SERVO_PARAMS:
         assert s.description
         if s.kind is float:
             assert s.unit, s.name
-    cfg2 = build_config(ServoConfig, SERVO_PARAMS, {"yaw_kp": 2, "yaw_antiwindup": "none"})
-    assert cfg2.yaw_kp == 2.0 and cfg2.axis_gains("yaw").antiwindup == "none"
+    cfg2 = build_config(ServoConfig, SERVO_PARAMS, {"yaw.kp": 2, "yaw.antiwindup": "none"})
+    assert cfg2.yaw.kp == 2.0 and cfg2.axis_gains("yaw").antiwindup == "none"
+    # YAML nests dotted names: {"yaw": {"kp": ..}} is the same as {"yaw.kp": ..}.
+    assert build_config(ServoConfig, SERVO_PARAMS, {"yaw": {"kp": 2, "antiwindup": "none"}}) \
+        == cfg2
+    with pytest.raises(ParamError, match=r"unknown parameter\(s\): yaw\.kpp"):
+        build_config(ServoConfig, SERVO_PARAMS, {"yaw": {"kpp": 2}})
 
 
 # ======================================================================================
@@ -374,7 +384,7 @@ def feed(s, t0, t1, x=W / 2, y=H / 2, fps=15.0, tick=20.0, state="tracking", **k
 
 
 def test_wrench_mapping_and_signs():
-    s = servo(yaw_rate_limit=0.0, heave_rate_limit=0.0)
+    s = servo(**{"yaw.rate_limit": 0.0, "heave.rate_limit": 0.0})
     s.update(0.0, est(0.0, x=0.75 * W, y=0.75 * H))
     c = s.update(0.1, est(0.1, x=0.75 * W, y=0.75 * H))
     assert c.mode == "active"
@@ -382,30 +392,31 @@ def test_wrench_mapping_and_signs():
     assert c.heave < 0.0        # diver below -> go down: negative force.z
     assert c.pitch == 0.0 and c.surge == 0.0
     assert c.to_wrench_tuple() == ((c.surge, 0.0, c.heave), (0.0, c.pitch, c.yaw))
-    p = servo(yaw_rate_limit=0.0, heave_rate_limit=0.0, vertical_axis="pitch", yaw_sign=-1)
+    p = servo(vertical_axis="pitch", yaw_sign=-1, yaw=dict(rate_limit=0.0),
+              heave=dict(rate_limit=0.0))
     p.update(0.0, est(0.0, x=0.75 * W, y=0.75 * H))
     cp = p.update(0.1, est(0.1, x=0.75 * W, y=0.75 * H))
     assert cp.yaw == pytest.approx(-c.yaw)
     assert cp.pitch == pytest.approx(-c.heave)  # pitch_sign -1: nose down, +torque.y
     assert cp.pitch > 0.0 and cp.heave == 0.0
     # The yaw error is normalised: (x - setpoint_x*w)/(w/2), P part = kp * that.
-    q = servo(yaw_rate_limit=0.0, yaw_ki=0.0, yaw_kd=0.0, setpoint_x=0.25)
+    q = servo(setpoint_x=0.25, yaw=dict(rate_limit=0.0, ki=0.0, kd=0.0))
     cq = q.update(0.0, est(0.0, x=0.5 * W))
     assert cq.yaw == pytest.approx(-1.2 * (0.5 * W - 0.25 * W) / (W / 2))
 
 
 def test_surge_from_range_proxy():
-    s = servo(surge_rate_limit=0.0, surge_deadband=0.0)
+    s = servo(surge=dict(rate_limit=0.0, deadband=0.0))
     c = s.update(0.0, est(0.0, range_proxy=0.15))      # half the desired size: too far
     assert c.surge == pytest.approx(0.6 * (1.0 - 0.15 / 0.3))
     c = s.update(0.1, est(0.1, range_proxy=0.6))       # twice the size: too close
     assert c.surge < 0.0
     # No proxy at all: surge stays 0 while yaw works.
-    s = servo(yaw_rate_limit=0.0)
+    s = servo(yaw=dict(rate_limit=0.0))
     c = s.update(0.0, est(0.0, x=0.8 * W))
     assert c.mode == "active" and c.yaw != 0.0 and c.surge == 0.0
     # Proxy lost for longer than stale_timeout: surge ramps to 0, yaw carries on.
-    s = servo(surge_rate_limit=0.0)
+    s = servo(surge=dict(rate_limit=0.0))
     feed(s, 0.0, 1.0, x=0.6 * W, range_proxy=0.1)
     assert s.diagnostics()["surge"]["output"] > 0.0
     run, _ = feed(s, 1.0, 4.0, x=0.6 * W, range_proxy=math.nan)
@@ -427,7 +438,7 @@ def test_implausible_position_is_a_bad_sample():
 
 
 def test_estimates_microseconds_apart_do_not_spike_d():
-    s = servo(yaw_rate_limit=0.0)
+    s = servo(yaw=dict(rate_limit=0.0))
     s.update(0.0, est(0.0, x=0.6 * W))
     c0 = s.update(0.05, est(0.05, x=0.6 * W))
     c1 = s.update(0.05, est(0.050001, x=0.6 * W + 2.0))   # 2 px in 1 us: 5e3 /s rate
@@ -540,18 +551,18 @@ def test_disabled_outputs_exact_zeros():
 
 
 def test_live_config_change_is_bumpless():
-    over = dict(yaw_rate_limit=0.0, yaw_deadband=0.0)
+    over = {"yaw.rate_limit": 0.0, "yaw.deadband": 0.0}
     s, ref = servo(**over), servo(**over)
     for k in range(30):
         e = est(k / 20.0, x=0.7 * W)
         s.update(k / 20.0, e)
         ref.update(k / 20.0, e)
-    # (The transfer into the integrator is limited by yaw_i_max = 0.4: keep dkp*e below.)
-    s.set_config(default_config(**over, yaw_kp=1.8, yaw_ki=0.4, yaw_kd=1.0))
+    # (The transfer into the integrator is limited by yaw.i_max = 0.4: keep dkp*e below.)
+    s.set_config(default_config(**over, **{"yaw.kp": 1.8, "yaw.ki": 0.4, "yaw.kd": 1.0}))
     e = est(1.5, x=0.7 * W)
     c, cr = s.update(1.5, e), ref.update(1.5, e)
     assert abs(c.yaw - cr.yaw) < 1e-9                # naive: (1.8-1.2)*0.4 = 0.24 jump
-    assert s.config.yaw_kp == 1.8
+    assert s.config.yaw.kp == 1.8
     c, cr = s.update(1.55, est(1.55, x=0.7 * W)), ref.update(1.55, est(1.55, x=0.7 * W))
     assert abs(c.yaw - cr.yaw) < 0.01                # then only the new ki acts
 
@@ -581,9 +592,9 @@ def test_fuzz_never_nan_always_in_range():
     for trial in range(6):
         over = dict(rate=float(rng.uniform(5.0, 60.0)),
                     ramp_down_time=float(rng.choice([0.0, 0.3, 1.0])),
-                    yaw_antiwindup=str(rng.choice(["back_calculation", "conditional",
-                                                   "none"])),
-                    heave_kt=float(rng.choice([0.0, 1.0, 50.0])),
+                    **{"yaw.antiwindup": str(rng.choice(["back_calculation", "conditional",
+                                                         "none"])),
+                       "heave.kt": float(rng.choice([0.0, 1.0, 50.0]))},
                     vertical_axis=str(rng.choice(["heave", "pitch", "both"])))
         s = ServoController(default_config(**over))
         s.enable(True)
@@ -601,7 +612,7 @@ def test_fuzz_never_nan_always_in_range():
             if rng.random() < 0.01:
                 s.enable(not s.enabled)
             if rng.random() < 0.01:
-                s.set_config(default_config(**over, yaw_kp=float(rng.uniform(0, 20))))
+                s.set_config(default_config(**over, **{"yaw.kp": float(rng.uniform(0, 20))}))
             c = s.update(now, e)
             assert c.mode in MODES
             for v in (c.surge, c.heave, c.pitch, c.yaw):
@@ -756,7 +767,7 @@ def test_coasting_counts_as_lost_and_a_stale_measurement_is_stale():
     """Issue 15.2: the rule lives in the core: a "coasting" state is lost; a "tracking"
     estimate whose last measurement is older than stale_timeout is stale; a coasting
     estimate within it holds the command (no PID step on a predicted position)."""
-    s = servo(yaw_rate_limit=0.0)
+    s = servo(yaw=dict(rate_limit=0.0))
     for k in range(10):
         c = s.update(0.1 * k, est(0.1 * k, x=0.7 * W))
     held = c.yaw
@@ -767,7 +778,7 @@ def test_coasting_counts_as_lost_and_a_stale_measurement_is_stale():
     assert c.mode == "ramping_down" and abs(c.yaw) < abs(held)
     run, _ = feed(s, 1.6, 4.0, coasting=True, time_since_update=1.41)
     assert run[-1][1].mode == "stale" and run[-1][1].yaw == 0.0
-    s = servo(yaw_rate_limit=0.0)
+    s = servo(yaw=dict(rate_limit=0.0))
     feed(s, 0.0, 1.0, x=0.7 * W)
     run, _ = feed(s, 1.0, 3.5, x=0.7 * W, state="coasting")
     assert run[-1][1].mode == "lost" and run[-1][1].yaw == 0.0
@@ -776,7 +787,7 @@ def test_coasting_counts_as_lost_and_a_stale_measurement_is_stale():
 @pytest.mark.parametrize("proxy", [0.0, -0.2, -INF, INF, math.nan])
 def test_non_physical_range_proxy_commands_no_surge(proxy):
     """Issue 17.6: range_proxy <= 0 (or non-finite) is never a reason to thrust forward."""
-    s = servo(surge_rate_limit=0.0)
+    s = servo(surge=dict(rate_limit=0.0))
     run, _ = feed(s, 0.0, 3.0, range_proxy=proxy)
     assert all(c.surge == 0.0 for _, c in run)
 
@@ -784,7 +795,7 @@ def test_non_physical_range_proxy_commands_no_surge(proxy):
 @pytest.mark.parametrize("offset", [1e8, -1e8, -30.0, 11.0])
 def test_a_lone_outlier_stamp_is_dropped_by_the_servo(offset):
     """Issue 17.2: one track message stamped far off neither resets nor stops the servo."""
-    loop = ServoLoop(default_config(enabled_at_start=True, yaw_rate_limit=0.0))
+    loop = ServoLoop(default_config(enabled_at_start=True, yaw=dict(rate_limit=0.0)))
     seq = [(1000.0 + 0.1 * k, 5.0 + 0.1 * k + 0.02) for k in range(40)]
     run = run_loop(loop, seq[:20])
     assert loop.on_estimate(est(1001.95 + offset, x=0.7 * W), 7.0) is None

@@ -1,6 +1,7 @@
 """Servo node on real rclpy: estimates in, commands out; watchdog, enable, live gains."""
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -15,6 +16,8 @@ from std_srvs.srv import SetBool  # noqa: E402
 from diver_follow import wire  # noqa: E402
 from diver_follow.nodes.common import STREAM_QOS, header_at  # noqa: E402
 from diver_follow.nodes.servo import ServoNode  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def track_msg(stamp, state="tracking", x=600.0, y=288.0):
@@ -99,13 +102,13 @@ def test_disabled_publishes_zeros_and_service_enables(ros_context, executor, spi
 
 def test_bad_gain_rejected_good_gain_live(ros_context, executor, spin):
     h = Harness(ros_context, executor)
-    r = h.servo.set_parameters([Parameter("yaw_kp", value=-1.0)])[0]
-    assert not r.successful and "yaw_kp" in r.reason
-    r = h.servo.set_parameters_atomically([Parameter("yaw_u_min", value=0.5),
-                                           Parameter("yaw_u_max", value=0.1)])
+    r = h.servo.set_parameters([Parameter("yaw.kp", value=-1.0)])[0]
+    assert not r.successful and "yaw.kp" in r.reason
+    r = h.servo.set_parameters_atomically([Parameter("yaw.u_min", value=0.5),
+                                           Parameter("yaw.u_max", value=0.1)])
     assert not r.successful and r.reason
-    r = h.servo.set_parameters([Parameter("yaw_kp", value=0.9)])[0]
-    assert r.successful and h.servo.ctl.config.yaw_kp == 0.9
+    r = h.servo.set_parameters([Parameter("yaw.kp", value=0.9)])[0]
+    assert r.successful and h.servo.ctl.config.yaw.kp == 0.9
 
 
 def test_malformed_track_is_skipped(ros_context, executor, spin):
@@ -157,3 +160,33 @@ def test_late_but_in_order_tracks_keep_the_servo_active(ros_context, monkeypatch
         assert vals["commands_zeroed_while_tracking"] == "0"
     finally:
         node.destroy_node()
+
+
+def test_nested_yaml_keys_load_and_are_checked_at_start_up(ros_context, tmp_path):
+    """`yaw: {kp: ..}` (nested) and `surge.u_max` (dotted) both reach the config; a misspelt
+    nested key is named with the nearest valid one; the committed file gives the defaults."""
+    from diver_follow.config_tables import SERVO_NODE_PARAMS
+    from diver_follow.control import SERVO_PARAMS, default_config
+    from diver_follow.params import ParamError, warn_unknown_parameters
+
+    def node(text):
+        f = tmp_path / "p.yaml"
+        f.write_text(text)
+        return ServoNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(f)])
+
+    n = node("servo:\n  ros__parameters:\n    yaw:\n      kp: 0.8\n      kpp: 1.0\n"
+             "    surge.u_max: 0.4\n")
+    try:
+        assert n.ctl.config.yaw.kp == 0.8 and n.ctl.config.surge.u_max == 0.4
+        assert n.get_parameter("yaw.kp").value == 0.8
+        assert warn_unknown_parameters(n, [SERVO_NODE_PARAMS, SERVO_PARAMS]) == [
+            "unknown parameter 'yaw.kpp' (did you mean 'yaw.kp'?): ignored"]
+    finally:
+        n.destroy_node()
+    with pytest.raises(ParamError, match=r"servo\.yaw\.kp: expected a number"):
+        node("servo:\n  ros__parameters:\n    yaw:\n      kp: fast\n")
+    n = node((ROOT / "config" / "diver_follow.yaml").read_text())
+    try:
+        assert n.ctl.config == default_config()
+    finally:
+        n.destroy_node()

@@ -110,7 +110,7 @@ def _check(node, sig, moment):
 
 
 @pytest.mark.parametrize("node,typo,name", [
-    ("servo", "yaw_kpp", "yaw_kp"), ("tracker", "publish_rat", "publish_rate"),
+    ("servo", "yaw.kpp", "yaw.kp"), ("tracker", "publish_rat", "publish_rate"),
     ("detector", "queue_depht", "queue_depth"), ("sim", "scen", "scene")])
 def test_misspelt_yaml_key_is_named_at_start_up(tmp_path, node, typo, name):
     f = tmp_path / "p.yaml"

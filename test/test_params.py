@@ -5,7 +5,8 @@ from dataclasses import dataclass
 import pytest
 
 from diver_follow.params import (ParamBinding, ParamError, ParamSpec, build_config,
-                                 validate_value, yaml_block)
+                                 config_class, param_value, prefixed, validate_value,
+                                 yaml_block)
 
 SPECS = [
     ParamSpec("kp", 1.0, "proportional gain", "1/px", 0.0, 10.0),
@@ -65,13 +66,45 @@ def test_build_config_cross_field_and_unknown():
         build_config(Cfg, SPECS, {"kq": 1.0})
 
 
-def test_yaml_block_comments_every_key():
-    text = yaml_block("servo", SPECS)
+def test_yaml_block_operator_keys_commented_the_rest_advanced():
+    text = yaml_block("servo", SPECS, operator=("kp", "frame"))
     lines = text.splitlines()
-    keys = [ln for ln in lines[2:] if not ln.strip().startswith("#")]
-    comments = [ln for ln in lines[2:] if ln.strip().startswith("#")]
-    assert len(keys) == len(SPECS) == len(comments)
-    assert "kp: 1.0" in text and "unit: 1/px" in text and "default: 1.0" in text
+    assert lines[2:] == [
+        "    # proportional gain; 1/px; [0, 10]", "    kp: 1.0",
+        "    # frame id; start-up only", '    frame: "cam"',
+        "    # ---- advanced ----", "    u_min: -1.0", "    u_max: 1.0", "    depth: 2",
+        '    mode: "ratio"', "    enabled: false", "    band: [1.0, 2.0]"]
+    with pytest.raises(ValueError, match="operator keys not in the table: kq"):
+        yaml_block("servo", SPECS, operator=("kq",))
+
+
+@dataclass(frozen=True)
+class Gains:
+    kp: float = 0.0
+    u_min: float = -1.0
+
+
+def test_prefixed_groups_build_nested_configs():
+    """One table reused per group with dotted names (``yaw.kp``), read into a nested field."""
+    gains = [SPECS[0], SPECS[1]]
+    specs = (prefixed("yaw", gains, "yaw axis", kp=2.0) + prefixed("heave", gains)
+             + [SPECS[3]])
+    assert [s.name for s in specs] == ["yaw.kp", "yaw.u_min", "heave.kp", "heave.u_min",
+                                       "depth"]
+    assert specs[0].description == "yaw axis: proportional gain" and specs[0].default == 2.0
+    Nested = config_class("Nested", specs, __name__, groups={"yaw": Gains, "heave": Gains})
+    assert Nested().yaw == Gains(2.0, -1.0) and Nested().heave == Gains(1.0, -1.0)
+    cfg = build_config(Nested, specs, {"yaw.kp": 3, "heave": {"u_min": -0.5}})
+    assert cfg.yaw == Gains(3.0, -1.0) and cfg.heave == Gains(1.0, -0.5) and cfg.depth == 2
+    assert param_value(cfg, "heave.u_min") == -0.5
+    with pytest.raises(ParamError, match=r"yaw\.kp: 11\.0 is above the maximum 10"):
+        build_config(Nested, specs, {"yaw": {"kp": 11.0}})
+    with pytest.raises(ParamError, match=r"unknown parameter\(s\): yaw\.kq"):
+        build_config(Nested, specs, {"yaw.kq": 1.0})
+    with pytest.raises(TypeError, match="do not match the fields of Gains"):
+        config_class("Bad", prefixed("yaw", SPECS[:3]), __name__, groups={"yaw": Gains})
+    with pytest.raises(TypeError, match="no row named kq"):
+        prefixed("yaw", gains, kq=1.0)
 
 
 def _node(ros_context, name="params_test", overrides=None):
@@ -146,7 +179,7 @@ def test_binding_start_up_overrides(ros_context):
 
 
 def test_integer_for_a_double_keeps_the_declared_type(ros_context, executor, spin):
-    """Issue 15.12: `ros2 param set /servo yaw_kp 1` (an INTEGER over the set_parameters
+    """Issue 15.12: `ros2 param set /servo yaw.kp 1` (an INTEGER over the set_parameters
     service) is stored as the DOUBLE 1.0: describe still says double, a dump writes 1.0."""
     from rcl_interfaces.msg import Parameter as ParameterMsg
     from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -168,30 +201,30 @@ def test_integer_for_a_double_keeps_the_declared_type(ros_context, executor, spi
         return fut.result()
 
     req = SetParameters.Request(parameters=[ParameterMsg(
-        name="yaw_kp", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
+        name="yaw.kp", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
                                             integer_value=1))])
     assert call(SetParameters, "set_parameters", req).results[0].successful
-    got = call(GetParameters, "get_parameters", GetParameters.Request(names=["yaw_kp"]))
+    got = call(GetParameters, "get_parameters", GetParameters.Request(names=["yaw.kp"]))
     assert got.values[0].type == ParameterType.PARAMETER_DOUBLE
     assert got.values[0].double_value == 1.0
     desc = call(DescribeParameters, "describe_parameters",
-                DescribeParameters.Request(names=["yaw_kp"]))
+                DescribeParameters.Request(names=["yaw.kp"]))
     assert desc.descriptors[0].type == ParameterType.PARAMETER_DOUBLE
-    assert servo.core_params.config.yaw_kp == 1.0
-    assert isinstance(servo.core_params.config.yaw_kp, float)
+    assert servo.core_params.config.yaw.kp == 1.0
+    assert isinstance(servo.core_params.config.yaw.kp, float)
     # a string is still refused with the reason, and the type stays double
     req.parameters[0].value = ParameterValue(type=ParameterType.PARAMETER_STRING,
                                              string_value="fast")
     r = call(SetParameters, "set_parameters", req).results[0]
-    assert not r.successful and "yaw_kp: expected a number" in r.reason
-    assert servo.get_parameter("yaw_kp").type_ == servo.get_parameter("yaw_kp").Type.DOUBLE
+    assert not r.successful and "yaw.kp: expected a number" in r.reason
+    assert servo.get_parameter("yaw.kp").type_ == servo.get_parameter("yaw.kp").Type.DOUBLE
 
 
 def test_unknown_keys_name_the_nearest_valid_one():
     from diver_follow.params import unknown_keys
 
-    known = ["yaw_kp", "yaw_ki", "heave_kp", "stale_timeout"]
-    keys = ["yaw_kpp", "stale_timout", "use_sim_time", "start_type_description_service",
-            "qos_overrides./parameter_events.publisher.depth", "zzz", "yaw_kp"]
+    known = ["yaw.kp", "yaw.ki", "heave.kp", "stale_timeout"]
+    keys = ["yaw.kpp", "stale_timout", "use_sim_time", "start_type_description_service",
+            "qos_overrides./parameter_events.publisher.depth", "zzz", "yaw.kp"]
     assert unknown_keys(keys, known) == [("stale_timout", "stale_timeout"),
-                                         ("yaw_kpp", "yaw_kp"), ("zzz", None)]
+                                         ("yaw.kpp", "yaw.kp"), ("zzz", None)]

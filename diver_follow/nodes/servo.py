@@ -16,7 +16,7 @@ position, velocity, image size, range proxy). Publishes ``cmd_thrust``
   held back. Diagnostics carry ``commands_zeroed_while_tracking`` (must stay 0).
 - ``~/enable`` (std_srvs/SetBool) enables/disables; disabled at start unless
   ``enabled_at_start``; while disabled it publishes exact zeros.
-- Gains are live: ``ros2 param set /servo yaw_kp 0.8`` (validated, no bump).
+- Gains are live: ``ros2 param set /servo yaw.kp 0.8`` (validated, no bump).
 
 Timing is kept in the estimates' stamp timeline by ``stamps.StampClock`` (the clock model
 the tracker uses too): the node's clock plus the offset of the least-delayed recent
