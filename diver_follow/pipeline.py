@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from diver_follow.params import ParamError, build_config
+from diver_follow.params import ParamError, build_config, flatten
 from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
                                   load_reference)
 from diver_follow.tracking import TRACKER_PARAMS, Candidate, DiverTracker, TrackerConfig
@@ -77,7 +77,7 @@ def load_node_params(path: str | Path | None, node: str) -> dict[str, Any]:
     for key in (node, "/" + node, "/**"):
         block = doc.get(key) if isinstance(doc, dict) else None
         if isinstance(block, dict) and isinstance(block.get("ros__parameters"), dict):
-            return dict(block["ros__parameters"])
+            return flatten(block["ros__parameters"])  # yaw: {kp: ..} -> yaw.kp
     return {}
 
 

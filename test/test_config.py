@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from diver_follow.config_tables import OPERATOR_KEYS, check_file, node_tables, render_yaml
+from diver_follow.config_tables import (OPERATOR_KEYS, check_file, node_tables, render_markdown,
+                                       render_yaml)
 from diver_follow.params import ParamError, flatten
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -15,6 +16,17 @@ def test_committed_yaml_equals_the_tables():
     assert YAML.read_text() == render_yaml(), (
         "config/diver_follow.yaml is out of date: run `diver-follow params > "
         "config/diver_follow.yaml`")
+
+
+def test_committed_parameter_doc_equals_the_tables():
+    doc = ROOT / "docs" / "parameters.md"
+    assert doc.read_text() == render_markdown(), (
+        "docs/parameters.md is out of date: run `diver-follow params --markdown > "
+        "docs/parameters.md`")
+    for tabs in node_tables().values():
+        for specs, _ in tabs:
+            for s in specs:
+                assert f"`{s.name}`" in doc.read_text(), s.name
 
 
 def test_every_key_has_a_comment_and_every_table_loads():

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from diver_follow import footage
 from diver_follow.bags import BagError, read_truth
-from diver_follow.config_tables import check_file, render_yaml
+from diver_follow.config_tables import check_file, render_markdown, render_yaml
 from diver_follow.params import ParamError, build_config
 from diver_follow.pipeline import core_values, load_node_params
 from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, build_reference,
@@ -167,6 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("params", help="print the parameter tables as ROS 2 YAML")
     s.add_argument("--check", default=None, metavar="YAML",
                    help="validate a parameter file instead")
+    s.add_argument("--markdown", action="store_true",
+                   help="print docs/parameters.md (every key's meaning, unit, range) instead")
     return p
 
 
@@ -350,7 +352,7 @@ def cmd_params(a):
         check_file(a.check)
         print(f"{a.check}: every key valid")
         return 0
-    sys.stdout.write(render_yaml())
+    sys.stdout.write(render_markdown() if a.markdown else render_yaml())
     return 0
 
 
