@@ -1,9 +1,9 @@
 """The servo's public surface: the tracker estimate it reads and the servo core re-exported.
 
 ``Estimate`` is what the servo needs of the tracker's newest estimate; the core lives in
-``pid`` (one PID axis), ``servo_config`` (the parameter table and ``ServoConfig``) and
-``servo_loop`` (``ServoController``, ``ServoLoop``, ``Command``). Import from here or
-from those modules.
+``pid`` (one PID axis), ``servo_config`` (the parameter table and ``ServoConfig``),
+``servo_controller`` (``ServoController``, ``Command``) and ``servo_loop`` (``ServoLoop``,
+the controller on the stamp clock). Import from here or from those modules.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 from .pid import ANTIWINDUP_STRATEGIES, PID, PIDGains, _finite
 from .servo_config import AXES, SERVO_PARAMS, VERTICAL_AXES, ServoConfig, default_config
-from .servo_loop import (MAX_STAMP_STEP, MIN_DT, MODES, Command, ServoController,
-                         ServoLoop)
+from .servo_controller import MIN_DT, MODES, Command, ServoController
+from .servo_loop import MAX_STAMP_STEP, ServoLoop
 
 __all__ = [
     "ANTIWINDUP_STRATEGIES", "AXES", "Command", "Estimate", "MAX_STAMP_STEP", "MIN_DT",

@@ -221,9 +221,8 @@ class PID:
             self.bad_samples += 1
             return self._cmd
 
-        # Clamp; the anti-windup sees this saturation (the actuator limit) but not the
-        # slew limit after it, which is a comfort filter and would otherwise wind the
-        # integrator the other way on every acquisition and leave a slow tail.
+        # Clamp; the anti-windup sees this saturation but not the slew limit after it
+        # (docs/servo.md).
         u_sat = _clip(_clip(u_unsat, g.u_min, g.u_max), -1.0, 1.0)
         u = u_sat
         if g.rate_limit > 0.0:
