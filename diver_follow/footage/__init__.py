@@ -10,8 +10,8 @@ over a reef, dolphins, camera shake inside the kick band.
 
 from .camera import Camera, CameraPose
 from .render import World, render_scene
+from .catalogue import SCENES, get_scene
 from .scene import (
-    SCENES,
     BoxObject,
     BubbleStream,
     CameraPath,
@@ -23,7 +23,6 @@ from .scene import (
     Kelp,
     SceneSpec,
     WaterSpec,
-    get_scene,
 )
 from .sheets import contact_sheet, make_default_bags
 from .truth import (

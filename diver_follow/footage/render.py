@@ -16,10 +16,7 @@ the world time ``t`` (so a frame depends only on seed, t and camera pose).
 
 from __future__ import annotations
 
-import itertools
 import math
-from dataclasses import dataclass
-from functools import lru_cache
 from typing import Iterator, Optional
 
 import cv2
@@ -36,6 +33,7 @@ from .objects import (
     FishModel,
     KelpModel,
 )
+from .catalogue import get_scene
 from .scene import (
     BoxObject,
     BubbleStream,
@@ -45,9 +43,10 @@ from .scene import (
     HullShadow,
     Kelp,
     SceneSpec,
-    get_scene,
     path_position,
 )
+from .raster import Sprite, clip_sprite, rasterise
+from .textures import caustic_texture, footprint_level, pool_luts, reef_texture
 from .truth import DiverTruth, Frame, FrameTruth
 
 TWO_PI = 2.0 * math.pi
@@ -57,152 +56,6 @@ _AWAY_COS = math.cos(math.radians(35.0))
 _SECTORS = ("right", "up_right", "up", "up_left", "left", "down_left", "down", "down_right")
 
 
-_LEVELS = 44  # footprint levels: 1 mm * 2 ** (k / 4), k = 0..44 (1 mm .. 2 m)
-
-
-def _level(foot: np.ndarray) -> np.ndarray:
-    return np.clip(4.0 * np.log2(np.maximum(foot, 1e-3) / 1e-3), 0.0, _LEVELS - 0.01)
-
-
-def _box_filtered(signal: np.ndarray, res: float, n_out: int) -> np.ndarray:
-    """Rows: the periodic ``signal`` (sample spacing ``res`` m) box-filtered over each
-    footprint level, resampled to ``n_out`` columns."""
-    n = signal.size
-    cs = np.concatenate([[0.0], np.cumsum(np.concatenate([signal, signal, signal]))])
-    rows = []
-    pos = np.arange(n_out) * (n / n_out) + n
-    for k in range(_LEVELS + 2):
-        foot = 1e-3 * 2.0 ** (min(k, _LEVELS) / 4.0)
-        half = max(0.5, foot / res / 2.0)
-        if half >= n / 2:
-            rows.append(np.full(n_out, signal.mean()))
-            continue
-        lo = np.clip(pos - half, 0, 3 * n).astype(np.float64)
-        hi = np.clip(pos + half, 0, 3 * n).astype(np.float64)
-        rows.append((np.interp(hi, np.arange(3 * n + 1), cs)
-                     - np.interp(lo, np.arange(3 * n + 1), cs)) / (hi - lo))
-    return np.asarray(rows, dtype=np.float32)
-
-
-@lru_cache(maxsize=8)
-def _pool_luts(spacing, lane_w, offset, tile, grout, floor_c, lane_c):
-    """Footprint-filtered lookup tables of the pool bottom.
-
-    ``lut_x`` (levels, nx, 4): BGR albedo across X (lanes + grout lines running along Z);
-    ``lut_z`` (levels, nz): 1 - grout darkening of the lines running along X.
-    The grout along X is periodic within the lane period when it is a multiple of
-    ``tile``.
-    """
-    res = 2.5e-4
-    n = int(round(spacing / res))
-    x = (np.arange(n) + 0.5) * res
-    dl = np.abs(((x - offset) / spacing + 0.5) % 1.0 - 0.5) * spacing
-    lane = (dl < lane_w / 2).astype(np.float64)
-    dg = np.abs((x / tile + 0.5) % 1.0 - 0.5) * tile
-    grout_x = (dg < 0.006).astype(np.float64)
-    nx = int(round(spacing / 1e-3))
-    lf = _box_filtered(lane, res, nx)
-    gf = _box_filtered(grout_x, res, nx)
-    base = (1.0 - grout * gf) * (1.0 - lf)
-    lut_x = np.zeros(lf.shape + (4,), dtype=np.float32)
-    for c in range(3):
-        lut_x[..., c] = base * floor_c[c] + lf * lane_c[c]
-    m = int(round(tile / res))
-    z = (np.arange(m) + 0.5) * res
-    dz = np.abs((z / tile + 0.5) % 1.0 - 0.5) * tile
-    grout_z = (dz < 0.006).astype(np.float64)
-    nz = int(round(tile / 1e-3))
-    lut_z = (1.0 - grout * _box_filtered(grout_z, res, nz)).astype(np.float32)
-    return lut_x, np.ascontiguousarray(lut_z), nx, nz
-
-
-@lru_cache(maxsize=16)
-def _caustic_texture(seed: int, n: int = 192, period: float = 3.0):
-    """A tileable caustic-like network (bright thin ridges), ``period`` metres square."""
-    r = np.random.default_rng(seed)
-    y, x = np.mgrid[0:n, 0:n] / n
-    s = np.zeros((n, n))
-    for i in range(3):
-        m1, m2 = r.integers(-6, 7, 2)
-        w1, w2 = r.integers(-3, 4, 2)
-        if m1 == 0 and m2 == 0:
-            m1 = 4
-        warp = 0.9 * np.sin(TWO_PI * (w1 * x + w2 * y) + r.uniform(0, TWO_PI))
-        s += np.sin(TWO_PI * (m1 * x + m2 * y) + warp + r.uniform(0, TWO_PI))
-    c = np.clip(1.0 - np.abs(s) / 1.1, 0.0, 1.0) ** 2
-    return np.ascontiguousarray(c.astype(np.float32)), n, period
-
-
-@lru_cache(maxsize=8)
-def _reef_texture(seed: int, n: int = 640, period: float = 3.2):
-    """A tileable coral-reef albedo (BGR uint8 = albedo x 255, ``period`` metres square,
-    n x n texels) and the same blurred to ~3 cm (float32), for distant pixels. Coral
-    patches of several hues with fine structure and dark crevices over pale sand,
-    hill-shaded from a height field."""
-    r = np.random.default_rng(seed)
-    k = np.hypot(*np.meshgrid(np.fft.fftfreq(n) * n, np.fft.fftfreq(n) * n))
-
-    def noise(slope: float, kmax: float) -> np.ndarray:
-        amp = np.where((k > 0) & (k <= kmax), np.maximum(k, 1.0) ** -slope, 0.0)
-        z = amp * (r.standard_normal((n, n)) + 1j * r.standard_normal((n, n)))
-        f = np.fft.ifft2(z).real
-        return (f - f.mean()) / (f.std() + 1e-12)
-
-    cover = noise(1.5, 60.0)
-    hue = noise(1.3, 40.0)
-    detail = noise(0.8, n / 6)
-    crev = noise(1.0, 90.0)
-    height = 0.7 * cover + 0.5 * noise(1.1, n / 5)
-    gx = (np.roll(height, -1, 1) - np.roll(height, 1, 1)) * 0.5
-    gz = (np.roll(height, -1, 0) - np.roll(height, 1, 0)) * 0.5
-    g = gx * 0.55 + gz * 0.35
-    shade = np.clip(1.0 + 0.8 * g / (g.std() + 1e-12) * 0.35, 0.45, 1.5)
-    m = np.clip((cover + 0.2) / 0.6, 0.0, 1.0)
-    sand = np.array([0.60, 0.66, 0.70])
-    palette = np.array([
-        [0.42, 0.22, 0.38],  # purple
-        [0.16, 0.38, 0.55],  # ochre
-        [0.22, 0.36, 0.28],  # brown-green
-        [0.45, 0.42, 0.72],  # pink
-        [0.30, 0.30, 0.30],  # grey rock
-    ])
-    hq = np.clip((hue + 2.0) / 4.0, 0.0, 0.999) * (len(palette) - 1)
-    i0 = hq.astype(np.int64)
-    a = (hq - i0)[..., None]
-    coral = palette[i0] * (1.0 - a) + palette[np.minimum(i0 + 1, len(palette) - 1)] * a
-    coral = coral * np.clip(0.75 + 0.3 * detail, 0.35, 1.3)[..., None]
-    coral = coral * np.where(np.abs(crev) < 0.18, 0.35, 1.0)[..., None]
-    sand_t = sand * np.clip(0.95 + 0.06 * detail, 0.8, 1.1)[..., None]
-    alb = sand_t * (1.0 - m[..., None]) + coral * m[..., None]
-    alb = np.clip(alb * shade[..., None], 0.02, 0.95).astype(np.float32)
-    big = np.tile(alb, (3, 3, 1))
-    coarse = cv2.GaussianBlur(big, (0, 0), 6.0)[n:2 * n, n:2 * n]
-    fine = np.clip(alb * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return fine, np.ascontiguousarray(coarse), n, period
-
-
-@dataclass
-class _Sprite:
-    x0: int
-    y0: int
-    rgb: np.ndarray  # (h, w, 3) float32, premultiplied
-    alpha: np.ndarray  # (h, w) float32
-    alpha8: np.ndarray  # (h, w) uint8
-    depth: float
-    drawable: Drawable
-    uv: np.ndarray
-
-
-def _clip(sp: _Sprite, W: int, H: int):
-    """The part of a sprite inside a WxH image: ((iy0, iy1, ix0, ix1), sprite slices), or
-    None when it lies outside."""
-    h, w = sp.alpha.shape
-    ax0, ay0 = max(0, -sp.x0), max(0, -sp.y0)
-    ix0, iy0 = sp.x0 + ax0, sp.y0 + ay0
-    ix1, iy1 = min(W, sp.x0 + w), min(H, sp.y0 + h)
-    if ix1 <= ix0 or iy1 <= iy0:
-        return None
-    return (iy0, iy1, ix0, ix1), (slice(ay0, ay0 + iy1 - iy0), slice(ax0, ax0 + ix1 - ix0))
 
 
 def _wrap(a):
@@ -254,7 +107,7 @@ class World:
         self._light_f = r.uniform(0.03, 0.3, 4)
         self._light_p = r.uniform(0, TWO_PI, 4)
         r = rng(14)
-        self._cau_tex = _caustic_texture(int(r.integers(0, 2**31 - 1)))
+        self._cau_tex = caustic_texture(int(r.integers(0, 2**31 - 1)))
         self._cau_layers = []
         for _ in range(2):
             a = float(r.uniform(0, TWO_PI))
@@ -325,7 +178,7 @@ class World:
     def _shake(self, t: float) -> np.ndarray:
         return np.sum(self._shake_a * np.sin(TWO_PI * self._shake_f * t + self._shake_p), axis=1)
 
-    def light_level(self, t: Optional[float] = None) -> float:
+    def lightfootprint_level(self, t: Optional[float] = None) -> float:
         t = self.t if t is None else t
         s = float(np.sum(np.sin(TWO_PI * self._light_f * t + self._light_p))) / 4.0
         return 1.0 + self.spec.water.light_var * s
@@ -471,9 +324,9 @@ class World:
             Bm = np.zeros(A.shape[:2] + (4,), dtype=np.float32)
             Bm[..., :3] = trans * light[..., None] * E
             Bf = cv2.resize(Bm, (W, H), interpolation=cv2.INTER_LINEAR)[r0:]
-            levx = cv2.resize(_level(fX).astype(np.float32), (W, H),
+            levx = cv2.resize(footprint_level(fX).astype(np.float32), (W, H),
                               interpolation=cv2.INTER_LINEAR)[r0:]
-            levz = cv2.resize(_level(fZ).astype(np.float32), (W, H),
+            levz = cv2.resize(footprint_level(fZ).astype(np.float32), (W, H),
                               interpolation=cv2.INTER_LINEAR)[r0:]
             ax4, gz = self._pool_albedo(Xf, Zf, levx, levz)
             prod = cv2.cvtColor(cv2.multiply(ax4, Bf), cv2.COLOR_BGRA2BGR)
@@ -531,7 +384,7 @@ class World:
         darkening factor of the grout lines along X.
         """
         wat = self.spec.water
-        lut_x, lut_z, nx, nz = _pool_luts(
+        lut_x, lut_z, nx, nz = pool_luts(
             wat.lane_spacing, wat.lane_width, wat.lane_offset, wat.tile, wat.grout,
             tuple(wat.floor_colour), tuple(wat.lane_colour),
         )
@@ -552,7 +405,7 @@ class World:
         blurred one (looked up at low resolution) by 25 mm, so distant reef does not alias."""
         W, H = self.size
         if self._reef_tex is None:
-            self._reef_tex = _reef_texture(self._reef_seed)
+            self._reef_tex = reef_texture(self._reef_seed)
         fine, coarse, n, per = self._reef_tex
 
         def texel(P, dtype):
@@ -614,151 +467,6 @@ class World:
                     rel.append((k, tk, np.asarray(st.origin, dtype=np.float64)))
             out.extend(bb.drawable(t, rel))
         return out
-
-    def _rasterise(self, dr: Drawable, cam: CameraPose, veil_lo: np.ndarray) -> Optional[_Sprite]:
-        prims = dr.prims
-        if not prims:
-            return None
-        W, H = self.size
-        cm = self.camera_model
-        f = cm.focal(cam)
-        pts3 = dr.points
-        uv, z = cm.project(pts3, cam)
-        C = cam.position
-        dist = np.linalg.norm(pts3 - C, axis=1)
-        wat = self.spec.water
-        beta = np.asarray(wat.beta)
-        n = len(prims)
-        counts = np.fromiter((len(p.idx) for p in prims), np.int64, n)
-        flat = np.fromiter(itertools.chain.from_iterable(p.idx for p in prims), np.int64,
-                           int(counts.sum()))
-        starts = np.zeros(n, dtype=np.int64)
-        np.cumsum(counts[:-1], out=starts[1:])
-        zf = z[flat]
-        zmin = np.minimum.reduceat(zf, starts)
-        zmean = np.add.reduceat(zf, starts) / counts
-        dmean = np.add.reduceat(dist[flat], starts) / counts
-        ymean = np.add.reduceat(pts3[flat, 1], starts) / counts
-        keep = zmin >= 0.1
-        has_n = [i for i, p in enumerate(prims) if p.normal is not None]
-        if has_n:
-            cen = np.add.reduceat(pts3[flat], starts, axis=0) / counts[:, None]
-            for i in has_n:
-                if float(np.dot(prims[i].normal, cen[i] - C)) > 0:
-                    keep[i] = False
-        if not keep.any():
-            return None
-        shade = np.fromiter((p.shade for p in prims), np.float64, n)
-        if dr.dim_groups and "hip_l" in dr.keys:
-            far = "L" if dist[dr.keys["hip_l"]] > dist[dr.keys["hip_r"]] else "R"
-            shade *= np.fromiter((0.72 if p.group == far else 1.0 for p in prims), np.float64, n)
-        alb = np.array([p.albedo for p in prims], dtype=np.float64) * shade[:, None]
-        tr = np.exp(-beta[None, :] * dmean[:, None])
-        E = wat.light * np.exp(-beta[None, :] * np.clip(ymean, 0.0, None)[:, None])
-        if wat.object_light != 1.0:
-            E = E * wat.object_light
-        cu = float(np.clip(np.median(uv[:, 0]), 0, W - 1))
-        cv_ = float(np.clip(np.median(uv[:, 1]), 0, H - 1))
-        B = veil_lo[min(self._hl - 1, int(cv_ / H * self._hl)),
-                    min(self._wl - 1, int(cu / W * self._wl))].astype(np.float64)
-        J = alb * E
-        col = np.clip((J * tr + B[None, :] * (1.0 - tr)) * 255.0 + 0.5, 0, 255).astype(np.int64)
-        colh = np.clip((np.minimum(J * 1.45, 1.0) * tr + B[None, :] * (1.0 - tr)) * 255.0 + 0.5,
-                       0, 255).astype(np.int64)
-        # radii in pixels at the first / last point of each prim
-        r0 = np.fromiter((p.radius[0] if p.radius else 0.0 for p in prims), np.float64, n)
-        r1 = np.fromiter((p.radius[-1] if p.radius else 0.0 for p in prims), np.float64, n)
-        i_first = flat[starts]
-        i_second = flat[np.minimum(starts + 1, len(flat) - 1)]
-        ra = r0 * f / np.maximum(z[i_first], 0.1)
-        rb = r1 * f / np.maximum(z[i_second], 0.1)
-        rmax = np.maximum(r0, r1) * f / np.maximum(zmin, 0.1)
-        uf = uv[flat]
-        xmin = np.minimum.reduceat(uf[:, 0], starts) - rmax
-        xmax = np.maximum.reduceat(uf[:, 0], starts) + rmax
-        ymin = np.minimum.reduceat(uf[:, 1], starts) - rmax
-        ymax = np.maximum.reduceat(uf[:, 1], starts) + rmax
-        x0 = int(math.floor(max(float(xmin[keep].min()), -W * 0.5))) - 2
-        x1 = int(math.ceil(min(float(xmax[keep].max()), W * 1.5))) + 2
-        y0 = int(math.floor(max(float(ymin[keep].min()), -H * 0.5))) - 2
-        y1 = int(math.ceil(min(float(ymax[keep].max()), H * 1.5))) + 2
-        if x1 <= 0 or y1 <= 0 or x0 >= W or y0 >= H or x1 - x0 < 2 or y1 - y0 < 2:
-            return None
-        ww, hh = x1 - x0, y1 - y0
-        ss = 2 if ww * hh < 0.5 * W * H else 1
-        canvas = np.zeros((hh * ss, ww * ss, 4), dtype=np.uint8)
-        sc = ss * 8.0
-        P = np.clip((uv - (x0, y0)) * sc, -1e6, 1e6)  # fixed point (3 fractional bits)
-        Pi = np.round(P).astype(np.int32)
-        ra_s, rb_s = ra * sc, rb * sc
-        rot = cam.rotation()
-        up = -rot[1, :2]
-        up = up / (math.hypot(up[0], up[1]) or 1.0)  # image direction of world up
-        order = np.nonzero(keep)[0]
-        order = order[np.argsort(-zmean[order], kind="stable")]
-        # capsule outlines for every prim at once (only used for "cap" prims)
-        A2 = P[i_first]
-        B2 = P[i_second]
-        D = B2 - A2
-        L = np.hypot(D[:, 0], D[:, 1])
-        L[L < 1e-6] = 1e-6
-        N = np.stack([-D[:, 1] / L, D[:, 0] / L], axis=1)
-        ra_c, rb_c = ra_s[:, None], rb_s[:, None]
-        quads = np.stack([A2 + N * ra_c, B2 + N * rb_c, B2 - N * rb_c, A2 - N * ra_c], axis=1)
-        quads = np.round(quads).astype(np.int32)
-        hoff_a = up[None, :] * (0.4 * ra_c)
-        hoff_b = up[None, :] * (0.4 * rb_c)
-        ha, hb = A2 + hoff_a, B2 + hoff_b
-        hquads = np.stack([ha + N * 0.42 * ra_c, hb + N * 0.42 * rb_c,
-                           hb - N * 0.42 * rb_c, ha - N * 0.42 * ra_c], axis=1)
-        hquads = np.round(hquads).astype(np.int32)
-        Ai = np.round(A2).astype(np.int64)
-        Bi = np.round(B2).astype(np.int64)
-        HAi = np.round(A2 + hoff_a).astype(np.int64)
-        HBi = np.round(B2 + hoff_b).astype(np.int64)
-        rai = np.maximum(1, (ra_s + 0.5).astype(np.int64))
-        rbi = np.maximum(1, (rb_s + 0.5).astype(np.int64))
-        hrai = np.maximum(1, (0.42 * ra_s + 0.5).astype(np.int64))
-        hrbi = np.maximum(1, (0.42 * rb_s + 0.5).astype(np.int64))
-        fill, circ = cv2.fillConvexPoly, cv2.circle
-        L8 = cv2.LINE_8
-        for j in order:
-            p = prims[j]
-            c = col[j]
-            c4 = (int(c[0]), int(c[1]), int(c[2]), 255)
-            kind = p.kind
-            if kind == "cap":
-                fill(canvas, quads[j], c4, L8, 3)
-                circ(canvas, (int(Ai[j, 0]), int(Ai[j, 1])), int(rai[j]), c4, -1, L8, 3)
-                circ(canvas, (int(Bi[j, 0]), int(Bi[j, 1])), int(rbi[j]), c4, -1, L8, 3)
-                if p.highlight and max(ra_s[j], rb_s[j]) > 12:
-                    ch = colh[j]
-                    h4 = (int(ch[0]), int(ch[1]), int(ch[2]), 255)
-                    fill(canvas, hquads[j], h4, L8, 3)
-                    circ(canvas, (int(HAi[j, 0]), int(HAi[j, 1])), int(hrai[j]), h4, -1, L8, 3)
-                    circ(canvas, (int(HBi[j, 0]), int(HBi[j, 1])), int(hrbi[j]), h4, -1, L8, 3)
-            elif kind == "poly":
-                cv2.fillPoly(canvas, [Pi[list(p.idx)]], c4, L8, 3)
-            elif kind == "ball":
-                circ(canvas, (int(Ai[j, 0]), int(Ai[j, 1])), int(rai[j]), c4, -1, L8, 3)
-                if p.highlight and ra_s[j] > 12:
-                    ch = colh[j]
-                    h4 = (int(ch[0]), int(ch[1]), int(ch[2]), 255)
-                    hc = A2[j] + up * ra_s[j] * 0.35
-                    circ(canvas, (int(round(hc[0])), int(round(hc[1]))),
-                         max(1, int(ra_s[j] * 0.45 + 0.5)), h4, -1, L8, 3)
-            else:  # rail
-                th = max(1, int(round(2 * rmax[j] * ss)))
-                cv2.polylines(canvas, [Pi[list(p.idx)]], False, c4, th, L8, 3)
-        small = cv2.resize(canvas, (ww, hh), interpolation=cv2.INTER_AREA) if ss == 2 else canvas
-        a8 = np.ascontiguousarray(small[..., 3])
-        if cv2.countNonZero(a8) == 0:
-            return None
-        inv255 = np.float32(1.0 / 255.0)
-        return _Sprite(
-            x0, y0, small[..., :3].astype(np.float32) * inv255, a8.astype(np.float32) * inv255,
-            a8, float(np.median(dmean[keep])), dr, uv,
-        )
 
     def _particles(self, img: np.ndarray, cam: CameraPose, t: float) -> None:
         wat = self.spec.water
@@ -836,12 +544,12 @@ class World:
         img, veil_lo = self._background(cam, t)
         sprites = []
         for dr in self._drawables(t, draw_divers):
-            sp = self._rasterise(dr, cam, veil_lo)
+            sp = rasterise(dr, cam, veil_lo, self.camera_model, wat)
             if sp is not None:
                 sprites.append(sp)
         sprites.sort(key=lambda s: -s.depth)
         for sp in sprites:
-            clip = _clip(sp, W, H)
+            clip = clip_sprite(sp, W, H)
             if clip is None:
                 continue
             (iy0, iy1, ix0, ix1), src = clip
@@ -850,7 +558,7 @@ class World:
             roi += sp.rgb[src]
         self._particles(img, cam, t)
         truth = self._truth(cam, t, sprites)
-        img = cv2.multiply(img, self._vignette, scale=float(self.light_level(t)))
+        img = cv2.multiply(img, self._vignette, scale=float(self.lightfootprint_level(t)))
         if wat.blur > 0:
             k = 3 if wat.blur < 0.9 else 5
             img = cv2.GaussianBlur(img, (k, k), wat.blur)
@@ -867,7 +575,7 @@ class World:
         self._prev = (t, cam)
         return img, truth
 
-    def _truth(self, cam: CameraPose, t: float, sprites: list[_Sprite]) -> FrameTruth:
+    def _truth(self, cam: CameraPose, t: float, sprites: list[Sprite]) -> FrameTruth:
         W, H = self.size
         cm = self.camera_model
         divers_sp = [s for s in sprites if s.drawable.diver_id is not None]
@@ -877,7 +585,7 @@ class World:
         vis: dict[int, float] = {}
         boxes: dict[int, tuple[int, int, int, int]] = {}
         for sp in reversed(sprites):  # near to far
-            clip = _clip(sp, W, H)
+            clip = clip_sprite(sp, W, H)
             if clip is None:
                 continue
             (iy0, iy1, ix0, ix1), src = clip

@@ -11,7 +11,8 @@ import cv2
 import numpy as np
 
 from .render import World, render_scene
-from .scene import SceneSpec, get_scene
+from .catalogue import get_scene
+from .scene import SceneSpec
 
 #: the bags committed in the repository: name -> (scene, seed, duration s, JPEG quality)
 #: (15 s at 10 fps = 150 frames of 768x576; JPEG 62 keeps each bag under 4 MB)
