@@ -36,6 +36,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
+from . import image as im
 from .footage.truth import DiverTruth, Frame, FrameTruth
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -580,48 +581,19 @@ def open_bag(path: str | Path, *, allow_empty: bool = False) -> Bag:
 
 
 def decode_image(msg, msgtype: str) -> tuple[np.ndarray, str]:
-    """A rosbags Image / CompressedImage message -> (writable ndarray, encoding).
-
-    Colour comes back as BGR ("bgr8"), grey as "mono8"/"mono16"; ``step`` and
-    ``is_bigendian`` are honoured.
-    """
-    if msgtype == "sensor_msgs/msg/CompressedImage":
-        buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-        try:
-            img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
-        except cv2.error:
-            img = None
-        if img is None:
-            raise BagError(f"cannot decode a CompressedImage of format {msg.format!r}")
-        if img.ndim == 3 and img.shape[2] == 4:
-            img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
-        enc = "bgr8" if img.ndim == 3 else ("mono16" if img.dtype == np.uint16 else "mono8")
-        return img, enc
-    enc = msg.encoding.lower()
-    layouts = {"bgr8": (np.uint8, 3), "rgb8": (np.uint8, 3), "bgra8": (np.uint8, 4),
-               "rgba8": (np.uint8, 4), "mono8": (np.uint8, 1), "8uc1": (np.uint8, 1),
-               "8uc3": (np.uint8, 3), "mono16": (np.uint16, 1), "16uc1": (np.uint16, 1)}
-    if enc not in layouts:
-        raise BagError(f"unsupported image encoding {msg.encoding!r}")
-    dt, ch = layouts[enc]
-    dt = np.dtype(dt).newbyteorder(">" if msg.is_bigendian else "<")
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    raw = np.asarray(msg.data, dtype=np.uint8)
-    row = w * ch * dt.itemsize
-    if step < row or raw.size < step * (h - 1) + row:
-        raise BagError(f"Image {w}x{h} {enc}: step {step} / {raw.size} bytes do not fit")
-    rows = np.lib.stride_tricks.as_strided(raw, shape=(h, row), strides=(step, 1))
-    img = np.ascontiguousarray(rows).view(dt).reshape((h, w, ch) if ch > 1 else (h, w))
-    img = img.astype(dt.newbyteorder("="), copy=True)
-    if enc == "rgb8":
-        return cv2.cvtColor(img, cv2.COLOR_RGB2BGR), "bgr8"
-    if enc == "rgba8":
-        return cv2.cvtColor(img, cv2.COLOR_RGBA2BGR), "bgr8"
-    if enc == "bgra8":
-        return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR), "bgr8"
-    if ch == 3:
-        return img, "bgr8"
-    return img, ("mono16" if dt.itemsize == 2 else "mono8")
+    """A rosbags Image / CompressedImage message -> (writable ndarray, encoding), decoded
+    by ``image.decode_frame`` (colour as BGR, grey as mono8/mono16, float as 32FC1/64FC1;
+    ``step`` and ``is_bigendian`` honoured). BagError names what cannot be decoded."""
+    try:
+        if msgtype == "sensor_msgs/msg/CompressedImage":
+            return im.decode_compressed(msg)
+        return im.decode_frame(msg)
+    except im.ImageFormatError as exc:
+        what = ("a CompressedImage of format " + repr(getattr(msg, "format", "?"))
+                if msgtype == "sensor_msgs/msg/CompressedImage" else
+                f"an Image {getattr(msg, 'width', '?')}x{getattr(msg, 'height', '?')} "
+                f"{getattr(msg, 'encoding', '?')!r}")
+        raise BagError(f"cannot decode {what}: {exc}") from None
 
 
 def iter_images(path: str | Path, topic: Optional[str] = None

@@ -167,8 +167,11 @@ def numpy_to_image(array: np.ndarray, encoding: str, header=None, msg=None):
 
 def to_bgr(msg) -> np.ndarray:
     """Decode an Image into a BGR uint8 array (for drawing and video)."""
-    arr = image_to_numpy(msg)
-    e = msg.encoding
+    return _bgr(image_to_numpy(msg), msg.encoding)
+
+
+def _bgr(arr: np.ndarray, e: str) -> np.ndarray:
+    """A decoded Image array (``image_to_numpy``) of encoding ``e`` as BGR uint8."""
     if e in ("bgr8", "8UC3"):
         return arr
     if e == "rgb8":
@@ -203,35 +206,52 @@ def _bounded_float(arr: np.ndarray) -> np.ndarray:
     return f
 
 
-def to_luminance(msg) -> np.ndarray:
-    """The frame's luminance as a 2-D array: uint8 for 8-bit encodings, else float32.
+def luminance(frame: np.ndarray, encoding: str | None = None) -> np.ndarray:
+    """The luminance of a decoded frame as a 2-D array: uint8 for 8-bit frames, else float32.
 
-    Every value is finite and bounded: uint8 in 0-255; 16-bit images as float32 in 0-255
-    (the full 16-bit range kept as fractions); float images (32FC1, 64FC1) as float32
-    clipped to [0, FLOAT_MAX] with NaN and -inf set to 0 and +inf to FLOAT_MAX.
+    ``frame`` is (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA, in uint8, uint16 or float;
+    ``encoding`` "rgb8"/"rgba8" says the channels are RGB/RGBA, "yuv422" (UYVY) or
+    "yuv422_yuy2" (YUYV) that an (H, W, 2) uint8 frame is packed 4:2:2 (its Y bytes are the
+    luminance). Every value is finite and bounded: uint8 in 0-255 (grey returned as is,
+    colour through one ``cv2.cvtColor``); 16-bit as float32 in 0-255 (0-65535 scaled, the
+    fractions kept); float as float32 clipped to [0, FLOAT_MAX] with NaN and -inf set to 0
+    and +inf to FLOAT_MAX. Any other shape or dtype raises ImageFormatError.
+    """
+    a = np.asarray(frame)
+    if a.ndim == 3 and a.shape[2] == 2 and a.dtype == np.uint8:
+        if encoding == "yuv422":        # U Y V Y: luma at odd bytes
+            return a[:, :, 1]
+        if encoding == "yuv422_yuy2":   # Y U Y V: luma at even bytes
+            return a[:, :, 0]
+        raise ImageFormatError(f"encoding: a 2-channel frame is packed yuv422 or yuv422_yuy2,"
+                               f" not {encoding!r}")
+    if a.dtype.kind == "f":
+        a = _bounded_float(a)
+    elif a.dtype not in (np.uint8, np.uint16):
+        raise ImageFormatError(f"dtype: a {a.dtype} frame has no luminance "
+                               "(uint8, uint16 or float)")
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
+    if a.ndim == 3 and a.shape[2] in (3, 4):
+        rgb = encoding in ("rgb8", "rgba8")
+        code = {(3, False): cv2.COLOR_BGR2GRAY, (3, True): cv2.COLOR_RGB2GRAY,
+                (4, False): cv2.COLOR_BGRA2GRAY, (4, True): cv2.COLOR_RGBA2GRAY}
+        a = cv2.cvtColor(a, code[(a.shape[2], rgb)])
+    elif a.ndim != 2:
+        raise ImageFormatError(f"shape: a frame is (H, W), (H, W, 3) or (H, W, 4), "
+                               f"not {a.shape}")
+    if a.dtype == np.uint16:
+        return a.astype(np.float32) * np.float32(255.0 / 65535.0)
+    return a
+
+
+def to_luminance(msg) -> np.ndarray:
+    """The luminance (as :func:`luminance`) of an Image message.
 
     This is the detector's hot path: mono8 is a view of the buffer, colour goes through
     one ``cv2.cvtColor``, and packed YUV takes its Y bytes without any conversion.
     """
-    arr = image_to_numpy(msg)
-    e = msg.encoding
-    if e in ("mono8", "8UC1"):
-        return arr
-    if e in ("bgr8", "8UC3"):
-        return cv2.cvtColor(arr, cv2.COLOR_BGR2GRAY)
-    if e == "rgb8":
-        return cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY)
-    if e == "bgra8":
-        return cv2.cvtColor(arr, cv2.COLOR_BGRA2GRAY)
-    if e == "rgba8":
-        return cv2.cvtColor(arr, cv2.COLOR_RGBA2GRAY)
-    if e == "yuv422":        # U Y V Y: luma at odd bytes
-        return arr[:, :, 1]
-    if e == "yuv422_yuy2":   # Y U Y V: luma at even bytes
-        return arr[:, :, 0]
-    if e in ("mono16", "16UC1"):
-        return arr.astype(np.float32) * np.float32(255.0 / 65535.0)
-    return _bounded_float(arr)
+    return luminance(image_to_numpy(msg), msg.encoding)
 
 
 _COMPRESSED_OK = ("jpeg", "jpg", "png")
@@ -248,19 +268,57 @@ def _compressed_buffer(msg) -> np.ndarray:
     return buf
 
 
-def compressed_to_numpy(msg, grayscale: bool = False) -> np.ndarray:
-    """Decode a ``sensor_msgs/CompressedImage`` (jpeg/png) to BGR (or gray) uint8."""
+def compressed_to_numpy(msg) -> np.ndarray:
+    """Decode a ``sensor_msgs/CompressedImage`` (jpeg/png) to BGR uint8 (for drawing)."""
     buf = _compressed_buffer(msg)
-    flag = cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR
-    img = cv2.imdecode(buf, flag)
+    img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     if img is None:
         raise ImageFormatError(f"data: {buf.size} bytes do not decode as {msg.format!r}")
     return img
 
 
+def decode_compressed(msg) -> tuple[np.ndarray, str]:
+    """Decode a ``sensor_msgs/CompressedImage`` (jpeg/png) at its own depth: (array, encoding)
+    with colour as BGR ("bgr8", or "bgr16" for a 16-bit png) and grey as "mono8"/"mono16"."""
+    buf = _compressed_buffer(msg)
+    try:
+        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        img = None
+    if img is None:
+        raise ImageFormatError(f"data: {buf.size} bytes do not decode as {msg.format!r}")
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    sixteen = img.dtype == np.uint16
+    if img.ndim == 3:
+        return img, "bgr16" if sixteen else "bgr8"
+    return img, "mono16" if sixteen else "mono8"
+
+
 def compressed_luminance(msg) -> np.ndarray:
-    """Luminance of a compressed frame (decoded straight to gray, the fast path)."""
-    return compressed_to_numpy(msg, grayscale=True)
+    """The luminance (as :func:`luminance`) of a compressed frame decoded by
+    :func:`decode_compressed`."""
+    return luminance(decode_compressed(msg)[0])
+
+
+def decode_frame(msg) -> tuple[np.ndarray, str]:
+    """An Image or CompressedImage as a writable array and its encoding, for the offline
+    tools: colour as BGR ("bgr8"; "bgr16" from a 16-bit png), grey as "mono8"/"mono16",
+    float grey as "32FC1"/"64FC1". ``luminance(array)`` equals ``luminance_of(msg)`` for
+    every encoding except packed YUV, which decodes to BGR (its luminance is then that of
+    the BGR image, within a grey level or two of the Y bytes the node reads).
+    """
+    if hasattr(msg, "format") and not hasattr(msg, "encoding"):
+        return decode_compressed(msg)
+    arr = image_to_numpy(msg)
+    e = msg.encoding
+    if e in ("mono8", "8UC1"):
+        return arr.copy(), "mono8"
+    if e in ("mono16", "16UC1"):
+        return arr.astype(np.uint16, copy=True), "mono16"
+    if e in ("32FC1", "64FC1"):
+        return arr.copy(), e
+    return np.array(_bgr(arr, e), dtype=np.uint8, copy=True), "bgr8"
 
 
 def encode_compressed(bgr: np.ndarray, fmt: str = "jpeg", quality: int = 80) -> bytes:

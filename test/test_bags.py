@@ -332,7 +332,7 @@ def test_decode_image_honours_step_and_encodings():
     assert enc == "mono16" and img.tolist() == [[1, 256], [513, 65535]]
     msg = Image(header=hdr, height=2, width=2, encoding="mono8", is_bigendian=0, step=1,
                 data=np.zeros(4, dtype=np.uint8))
-    with pytest.raises(BagError, match="do not fit"):
+    with pytest.raises(BagError, match="step: 1 is less than"):
         decode_image(msg, "sensor_msgs/msg/Image")
 
 

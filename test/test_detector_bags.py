@@ -21,7 +21,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from diver_follow.bags import iter_images  # noqa: E402
-from diver_follow.tools.sources import to_luminance  # noqa: E402
+from diver_follow.image import luminance  # noqa: E402
 
 FIXTURE = ROOT / "test" / "fixtures" / "detector_bags.json"
 BAGS = ("negative", "ocean", "pool", "two_divers")
@@ -52,7 +52,7 @@ def run_bag(name: str, overrides: dict) -> list:
     det = _detector(overrides)
     out = []
     for stamp, img, _enc in iter_images(ROOT / "bags" / name):
-        res = det.process(to_luminance(img), stamp)
+        res = det.process(luminance(img), stamp)
         if res is None:
             continue
         cands = [[int(k), int(res.direction[k]), _round(res.centre[k, 0]),

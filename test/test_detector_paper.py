@@ -17,7 +17,7 @@ import pytest
 from diver_follow.detector import (STATUS_OK, DetectorConfig, DirectionalDetector,
                                    default_reference_path, load_reference)
 from diver_follow.footage import SCENES, render_scene
-from diver_follow.tools.sources import to_luminance
+from diver_follow.image import luminance
 
 MODES = ("ratio", "bhattacharyya")
 POSITIVES = ("pool_across", "ocean_diagonal", "two_divers", "reef_close_follow",
@@ -30,7 +30,7 @@ def _frames(name: str, seconds: float):
     """[(stamp, luminance, true boxes)] of scene ``name``, seed 2, 10 fps (rendered once)."""
     key = (name, seconds)
     if key not in _FRAMES:
-        _FRAMES[key] = [(f.stamp, to_luminance(f.image), [d.box for d in f.truth.divers])
+        _FRAMES[key] = [(f.stamp, luminance(f.image), [d.box for d in f.truth.divers])
                         for f in render_scene(name, seed=2, fps=10.0, duration=seconds)]
     return _FRAMES[key]
 

@@ -174,3 +174,56 @@ def test_real_rclpy_message_round_trip():
     assert isinstance(msg, sensor_msgs.Image)
     assert msg.is_bigendian == (sys.byteorder == "big")
     np.testing.assert_array_equal(im.image_to_numpy(msg), arr)
+
+
+def _node_and_offline(msg, msgtype="sensor_msgs/msg/Image"):
+    """The luminance the detector node computes from ``msg`` and the one the offline tools
+    compute from the same message read out of a bag (``bags.decode_image`` then
+    ``image.luminance``)."""
+    from diver_follow.bags import decode_image
+
+    img, _enc = decode_image(msg, msgtype)
+    return im.luminance_of(msg), im.luminance(img)
+
+
+@pytest.mark.parametrize("encoding", ["mono8", "8UC1", "mono16", "16UC1", "bgr8", "rgb8",
+                                      "bgra8", "rgba8", "32FC1", "64FC1"])
+@pytest.mark.parametrize("big", [False, True])
+def test_node_and_offline_paths_give_the_same_luminance(encoding, big):
+    arr = sample(encoding)
+    if arr.dtype.kind == "f":
+        arr = arr * 3000.0 - 500.0          # negative and above 255: clipped the same way
+        arr.flat[:3] = [np.nan, np.inf, -np.inf]
+    msg = padded(arr, encoding, big=big)
+    msg.data = np.frombuffer(msg.data, np.uint8)   # as rosbags gives it
+    node, offline = _node_and_offline(msg)
+    assert node.dtype == offline.dtype and node.shape == (H, W)
+    np.testing.assert_array_equal(node, offline)
+    assert np.isfinite(node).all() and node.min() >= 0
+    if encoding in ("mono16", "16UC1"):
+        assert node.max() <= 255.0
+
+
+@pytest.mark.parametrize("fmt", ["jpeg", "png"])
+def test_node_and_offline_paths_agree_on_compressed_frames(fmt):
+    bgr = np.random.default_rng(3).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    bgr = cv2.GaussianBlur(bgr, (5, 5), 1.0)
+    msg = SimpleNamespace(format=fmt, data=im.encode_compressed(bgr, fmt, 60))
+    node, offline = _node_and_offline(msg, "sensor_msgs/msg/CompressedImage")
+    np.testing.assert_array_equal(node, offline)
+    m16 = (np.arange(48 * 64, dtype=np.uint16).reshape(48, 64) * 21)
+    ok, buf = cv2.imencode(".png", m16)
+    msg = SimpleNamespace(format="png", data=buf.tobytes())
+    node, offline = _node_and_offline(msg, "sensor_msgs/msg/CompressedImage")
+    np.testing.assert_array_equal(node, offline)
+    assert node.dtype == np.float32 and 250.0 < node.max() <= 255.0
+
+
+@pytest.mark.parametrize("frame,encoding,needle", [
+    (np.zeros((4, 4), np.int32), None, "dtype"),
+    (np.zeros((4, 4, 5), np.uint8), None, "shape"),
+    (np.zeros((4, 4, 2), np.uint8), None, "yuv422"),
+])
+def test_luminance_rejects_frames_it_cannot_read(frame, encoding, needle):
+    with pytest.raises(im.ImageFormatError, match=needle):
+        im.luminance(frame, encoding)

@@ -381,14 +381,14 @@ def test_ego_motion_ignores_a_bright_bubble_sweeping_across_open_water():
     frame and refused."""
     from diver_follow.footage import get_scene
     from diver_follow.footage.render import World
-    from diver_follow.tools.sources import to_luminance
+    from diver_follow.image import luminance
 
     world = World(get_scene("ocean_diagonal"), seed=2)
     world._prev = (7.7, world.scripted_camera(7.7))
     det = DirectionalDetector()
     for i in range(78, 93):
         world.t = i / 10.0
-        det.process(to_luminance(world.render()[0]), world.t)
+        det.process(luminance(world.render()[0]), world.t)
     assert np.hypot(*det._ego) < 8.0, det._ego
 
 

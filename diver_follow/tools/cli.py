@@ -16,6 +16,7 @@ from pathlib import Path
 
 from diver_follow import footage
 from diver_follow.bags import BagError, read_truth
+from diver_follow.image import luminance
 from diver_follow.config_tables import check_file, render_yaml
 from diver_follow.params import ParamError, build_config
 from diver_follow.pipeline import core_values, load_node_params
@@ -27,8 +28,7 @@ from diver_follow.tools.evaluate import (EvalError, evaluate, format_report, plo
                                          read_ground_truth, read_track_csv, write_json)
 from diver_follow.tools.offline import detector_window, run_track
 from diver_follow.tools.results import results_table
-from diver_follow.tools.sources import (SourceError, open_source, to_luminance,
-                                        truth_candidates, truth_file)
+from diver_follow.tools.sources import SourceError, open_source, truth_candidates, truth_file
 from diver_follow.tools.synth_out import write_synth
 
 
@@ -291,7 +291,7 @@ def cmd_reference(a):
     src = open_source(a.source, fps=a.fps, topic=a.topic)
     frames, stamps = [], []
     for _, stamp, img in src.frames():
-        frames.append(to_luminance(img))
+        frames.append(luminance(img))
         stamps.append(stamp)
     freqs, amp = build_reference(frames, stamps, a.roi, cfg)
     save_reference(a.out, freqs, amp, {"source": str(a.source), "roi": list(a.roi)})

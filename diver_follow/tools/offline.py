@@ -18,12 +18,13 @@ import cv2
 import numpy as np
 
 from diver_follow.bags import BagError, open_bag
+from diver_follow.image import luminance
 from diver_follow.draw import draw_spectra, draw_track, draw_truth
 from diver_follow.params import build_config
 from diver_follow.pipeline import Pipeline, core_values, load_node_params
 from diver_follow.detector import DETECTOR_PARAMS, DetectorConfig
 from diver_follow.tools.evaluate import acquire_after_window
-from diver_follow.tools.sources import boxes_for, open_source, to_luminance, truth_boxes
+from diver_follow.tools.sources import boxes_for, open_source, truth_boxes
 
 CSV_COLUMNS = ("frame", "stamp", "state", "x", "y", "confidence", "direction")
 
@@ -139,7 +140,7 @@ def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
         for i, stamp, img in frames:
             if limit is not None and i >= limit:
                 break
-            out = pipe.step(to_luminance(img), stamp)
+            out = pipe.step(luminance(img), stamp)
             est = out.estimate
             run.frames += 1
             if run.first_stamp is None:

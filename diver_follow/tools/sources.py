@@ -1,7 +1,9 @@
 """Frame sources for the offline tools: a rosbag2 folder, a video file, a folder of images.
 
-Every source yields ``(index, stamp_seconds, bgr_or_gray_uint8)``; errors are
-``SourceError`` with a message a user can act on (never a traceback).
+Every source yields ``(index, stamp_seconds, frame)``: a video or an image folder gives BGR
+uint8 frames, a bag its frames as ``image.decode_frame`` decodes them; ``image.luminance``
+turns any of them into the detector's input. Errors are ``SourceError`` with a message a
+user can act on (never a traceback).
 """
 
 from __future__ import annotations
@@ -150,10 +152,3 @@ def boxes_for(truth: dict | None, index: int, stamp: float) -> list | None:
         return None
     got = truth.get(("frame", index))
     return got if got is not None else truth.get(("stamp", int(round(stamp * 1e6))))
-
-
-def to_luminance(img: np.ndarray) -> np.ndarray:
-    """A BGR or grey uint8 frame as grey uint8 (grey is returned as is)."""
-    if img.ndim == 2:
-        return img
-    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
