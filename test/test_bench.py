@@ -8,6 +8,7 @@ import math
 import pytest
 
 from diver_follow.tools import bench
+from diver_follow.tools.bench import core, latency
 
 
 def _positive(v) -> bool:
@@ -55,11 +56,11 @@ def test_scaling_grows_with_operators(quick):
 def test_pieces_in_process():
     import numpy as np
 
-    frames = bench._frames((160, 120), 4)
-    msgs = bench._messages(frames, "bgr8")
+    frames = core.render_frames((160, 120), 4)
+    msgs = core._messages(frames, "bgr8")
     f = bench.measure_floor(msgs, 64, frames=3)
     assert f["work_size"] == [64, 48] and _positive(f["floor_ms"])
-    assert bench._stamp_of_cdr(b"\x00\x01\x00\x00" + np.array([3, 5], "<i4").tobytes()) \
+    assert latency._stamp_of_cdr(b"\x00\x01\x00\x00" + np.array([3, 5], "<i4").tobytes()) \
         == 3 * 10**9 + 5
 
 
@@ -73,7 +74,7 @@ def test_latency_stats_split_adds_up():
         arr["/diver/track"][s] = (s + 9 * ms, s + 10 * ms, s + 10 * ms)
         arr["/cmd_thrust"][s] = (s + 11 * ms, s + 12 * ms, s + 14 * ms)
     del arr["/cmd_thrust"][3000 * ms]  # a lost command
-    r = bench._latency_stats(sent, arr, 30.0)
+    r = latency._latency_stats(sent, arr, 30.0)
     assert r["sent"] == 3 and r["topics"]["/cmd_thrust"]["n"] == 2
     assert r["topics"]["/cmd_thrust"]["median_ms"] == 14.0
     assert r["topics_dds"]["/cmd_thrust"]["median_ms"] == 12.0

@@ -85,7 +85,7 @@ def test_bench_peer_venv_lives_in_the_user_cache(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     venv = bench.bench_venv()
     assert venv == tmp_path / "cache" / "diver_follow" / "venv-bench"
-    root = Path(bench.__file__).resolve().parents[2]
+    root = Path(bench.__file__).resolve().parents[3]
     assert not venv.is_relative_to(root) and not venv.is_relative_to(sys.prefix)
     monkeypatch.setenv(bench.BENCH_VENV_ENV, str(tmp_path / "mine"))
     assert bench.bench_venv() == tmp_path / "mine"
@@ -112,11 +112,12 @@ def test_bench_peers_never_create_a_venv_at_run_time(monkeypatch, tmp_path, caps
     """Without the set-up step the peers are skipped, with the command that sets them up;
     nothing is created and pip is never run."""
     from diver_follow.tools import bench
+    from diver_follow.tools.bench import peers
 
     venv = tmp_path / "venv-bench"
     monkeypatch.setenv(bench.BENCH_VENV_ENV, str(venv))
     calls: list = []
-    monkeypatch.setattr(bench.subprocess, "run", _no_venv_making(calls))
+    monkeypatch.setattr(peers.subprocess, "run", _no_venv_making(calls))
     out = bench.run_peers(quick=True)
     assert not venv.exists()
     assert not [c for c in calls if "venv" in c or "pip" in c], calls
@@ -129,6 +130,7 @@ def test_bench_peers_setup_makes_the_venv_with_the_main_versions(monkeypatch, tm
     import numpy as np
 
     from diver_follow.tools import bench
+    from diver_follow.tools.bench import peers
 
     venv = tmp_path / "venv-bench"
     monkeypatch.setenv(bench.BENCH_VENV_ENV, str(venv))
@@ -136,8 +138,8 @@ def test_bench_peers_setup_makes_the_venv_with_the_main_versions(monkeypatch, tm
 
     def run(cmd, *a, **k):
         calls.append([str(c) for c in cmd])
-        return bench.subprocess.CompletedProcess(cmd, 0, "", "")
-    monkeypatch.setattr(bench.subprocess, "run", run)
+        return peers.subprocess.CompletedProcess(cmd, 0, "", "")
+    monkeypatch.setattr(peers.subprocess, "run", run)
     py, note = bench.setup_peer_venv()
     assert py == venv / "bin" / "python" and str(venv) in note
     assert calls[0][-3:] == ["-m", "venv", str(venv)]
