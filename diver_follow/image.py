@@ -187,6 +187,20 @@ def _bgr(arr: np.ndarray, e: str) -> np.ndarray:
     return cv2.cvtColor(_gray8(arr, e), cv2.COLOR_GRAY2BGR)
 
 
+def to_bgr8(frame: np.ndarray) -> np.ndarray:
+    """A writable BGR uint8 copy of a decoded frame (grey, BGR or BGRA; uint8, uint16 or
+    float, as ``decode_frame`` gives them), for drawing and video: 16-bit keeps its high
+    byte, float in [0, 1] is scaled by 255 and any other float frame by its own maximum."""
+    a = _gray8(np.asarray(frame), "")
+    if a.ndim == 2:
+        return cv2.cvtColor(a, cv2.COLOR_GRAY2BGR)
+    if a.ndim == 3 and a.shape[2] == 4:
+        return cv2.cvtColor(a, cv2.COLOR_BGRA2BGR)
+    if a.ndim == 3 and a.shape[2] == 3:
+        return np.array(a, copy=True)
+    raise ImageFormatError(f"shape: a frame is (H, W), (H, W, 3) or (H, W, 4), not {a.shape}")
+
+
 def _gray8(arr: np.ndarray, encoding: str) -> np.ndarray:
     if arr.dtype == np.uint8:
         return arr

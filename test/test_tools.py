@@ -240,3 +240,22 @@ def test_bench_targets_judge_each_latency_shape_by_its_own_goal():
     assert rows["image to thrust p99 ms @30 fps, 3 processes"] is True
     assert rows["image to thrust median ms @30 fps, 1 process"] is False
     assert rows["image to thrust p99 ms @30 fps, 1 process"] is False
+
+
+def test_the_annotated_video_takes_every_frame_a_bag_decodes_to(tmp_path):
+    """mono16 and float (32FC1) frames, as ``image.decode_frame`` gives them, are drawn and
+    written like BGR ones."""
+    import cv2
+    import numpy as np
+
+    from diver_follow.tools.offline import run_frames
+
+    ramp = np.tile(np.linspace(0.0, 1.0, 128, dtype=np.float32), (96, 1))
+    for frame in ((ramp * 65535).astype(np.uint16), ramp * 4000.0, ramp):
+        path = tmp_path / f"{frame.dtype}-{float(frame.max()):g}.mp4"
+        run_frames(iter([(i, i / 10, frame) for i in range(3)]), video=path)
+        cap = cv2.VideoCapture(str(path))
+        ok, img = cap.read()
+        cap.release()
+        assert ok and img.shape == (96, 128, 3)
+        assert img[48, 5].mean() < 40 and img[48, 120].mean() > 200

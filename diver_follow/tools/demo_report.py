@@ -12,6 +12,7 @@ import numpy as np
 from diver_follow import wire
 from diver_follow.bags import iter_images, open_bag, read_truth
 from diver_follow.draw import draw_track, draw_truth
+from diver_follow.image import to_bgr8
 from diver_follow.params import build_config
 from diver_follow.pipeline import core_values, load_node_params
 from diver_follow.detector import DETECTOR_PARAMS, DetectorConfig
@@ -155,8 +156,7 @@ def _video(bag, tracks, path, truth=None):
     writer = None
     try:
         for stamp, img, _ in iter_images(bag):
-            canvas = img if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-            canvas = np.ascontiguousarray(canvas).copy()
+            canvas = to_bgr8(img)
             draw_truth(canvas, (truth or {}).get(_ns(stamp)))
             t = tracks.get(_ns(stamp))
             if t is not None:

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from diver_follow.bags import BagError, open_bag
-from diver_follow.image import luminance
+from diver_follow.image import luminance, to_bgr8
 from diver_follow.draw import draw_spectra, draw_track, draw_truth
 from diver_follow.params import build_config
 from diver_follow.pipeline import Pipeline, core_values, load_node_params
@@ -199,7 +199,7 @@ def _keep_best(run: TrackRun, spectra, frame: int):
 
 
 def _write_video_frame(writer, path, img, out, fps, boxes=None):
-    canvas = img.copy() if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    canvas = to_bgr8(img)
     draw_truth(canvas, boxes)
     if out.spectra is not None:
         draw_spectra(canvas, out.spectra, max_lines=150)
