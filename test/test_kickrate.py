@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from diver_follow.footage import render_scene
+from diver_follow.image import luminance
 from diver_follow.tools import kickrate
 
 
 def _measure(name, seconds=14.0, fps=10.0, seed=3):
     frames, boxes, hz = [], {}, {}
     for f in render_scene(name, seed=seed, fps=fps, duration=seconds):
-        frames.append((f.index, f.stamp, kickrate._grey(f.image)))
+        frames.append((f.index, f.stamp, luminance(f.image)))
         for d in f.truth.divers:
             boxes.setdefault(d.id, {})[f.index] = d.box
             hz[d.id] = d.kick_hz

@@ -25,6 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from diver_follow.image import luminance
 from diver_follow.tools.dataset import Clip, discover_clips
 
 CROP = 24
@@ -89,15 +90,11 @@ def kick_rates(frames, boxes: dict[int, tuple], fps: float, window_s: float = 6.
     return out
 
 
-def _grey(img: np.ndarray) -> np.ndarray:
-    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
-
-
 def clip_kick_rates(clip: Clip, window_s: float = 6.0) -> dict[int, list]:
     """id -> ``kick_rates`` windows for every diver of a ``dataset.Clip`` (a clip shorter
     than 1.5 windows is measured over windows of a third of its length)."""
     by_id = read_boxes_by_id(clip.folder / "gt.txt")
-    frames = [(i, s, _grey(img)) for i, s, img in clip.frames()]
+    frames = [(i, s, luminance(img)) for i, s, img in clip.frames()]
     win = min(window_s, len(frames) / clip.fps / 1.5) if frames else window_s
     return {d: kick_rates(frames, boxes, clip.fps, win) for d, boxes in sorted(by_id.items())}
 
