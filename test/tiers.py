@@ -29,6 +29,7 @@ SYSTEM = {
 
 SLOW = {
     "test_detector_bags.py",
+    "test_tracker_bags.py",
     "test_detector_paper.py",
     "test_bags.py::test_round_trip_with_rosbags",
     "test_control.py::test_fuzz_never_nan_always_in_range",
