@@ -731,12 +731,12 @@ def test_covariance_stays_symmetric_positive_definite():
 
 
 def test_score_scales_measurement_noise():
+    from diver_follow.tracking.ukf import meas_cov
+
     cfg = cfg_with(meas_noise_score_gain=1.0)
-    tr = DiverTracker(cfg, SIZE)
-    strong, weak = Candidate(0, 0, 2.0), Candidate(0, 0, 0.5)
-    assert tr._R(strong, 2.0)[0, 0] == pytest.approx(SIGMA ** 2)
-    assert tr._R(weak, 2.0)[0, 0] == pytest.approx((SIGMA * 1.75) ** 2)
-    assert DiverTracker(cfg_with(), SIZE)._R(weak, 2.0)[0, 0] == pytest.approx(SIGMA ** 2)
+    assert meas_cov(cfg, 2.0, 2.0)[0, 0] == pytest.approx(SIGMA ** 2)
+    assert meas_cov(cfg, 0.5, 2.0)[0, 0] == pytest.approx((SIGMA * 1.75) ** 2)
+    assert meas_cov(cfg_with(), 0.5, 2.0)[0, 0] == pytest.approx(SIGMA ** 2)
 
 
 def test_set_config_and_reset():
