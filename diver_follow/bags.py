@@ -37,6 +37,7 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from .footage.truth import DiverTruth, Frame, FrameTruth
+from .stamps import ns_to_stamp, stamp_to_ns
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -101,12 +102,8 @@ LATCHED_QOS = qos_profile("reliable", 1, "transient_local")
 
 
 def _header(stamp_ns: int, frame_id: str = FRAME_ID):
-    return _Header(stamp=_Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000),
-                   frame_id=frame_id)
-
-
-def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+    sec, nanosec = ns_to_stamp(stamp_ns)
+    return _Header(stamp=_Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
 
 
 def _prepare_target(path: Path, overwrite: bool) -> None:
@@ -636,7 +633,7 @@ def iter_images(path: str | Path, topic: Optional[str] = None
             raise BagError(f"camera topic {cam} in {bag.path} has no messages")
         for _, mt, _ts, msg in bag.messages([cam]):
             img, enc = decode_image(msg, mt)
-            yield _stamp_ns(msg.header) * 1e-9, img, enc
+            yield stamp_to_ns(msg.header.stamp) * 1e-9, img, enc
 
 
 def read_truth(path: str | Path, topic: str = TRUTH_TOPIC) -> list[Frame]:
@@ -650,7 +647,8 @@ def read_truth(path: str | Path, topic: str = TRUTH_TOPIC) -> list[Frame]:
                            "not diagnostic_msgs/msg/DiagnosticArray")
         out = []
         for i, (_, _, _ts, msg) in enumerate(bag.messages([topic])):
-            out.append(Frame(i, _stamp_ns(msg.header) * 1e-9, None, _truth_from_message(msg)))
+            stamp = stamp_to_ns(msg.header.stamp) * 1e-9
+            out.append(Frame(i, stamp, None, _truth_from_message(msg)))
         return out
 
 

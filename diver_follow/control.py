@@ -76,6 +76,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .params import ParamSpec, build_config
+from .types import TRACK_STATES, Estimate
 
 __all__ = [
     "ANTIWINDUP_STRATEGIES", "AXES", "Command", "Estimate", "MODES", "PID", "PIDGains",
@@ -85,7 +86,6 @@ __all__ = [
 
 ANTIWINDUP_STRATEGIES = ("back_calculation", "conditional", "none")
 AXES = ("surge", "heave", "yaw")
-TRACK_STATES = ("searching", "tracking", "coasting", "lost")
 MODES = ("disabled", "active", "stale", "lost", "ramping_down")
 VERTICAL_AXES = ("heave", "pitch", "both")
 
@@ -519,43 +519,6 @@ def default_config(**overrides: Any) -> ServoConfig:
 # --------------------------------------------------------------------------------------
 # Servo
 # --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """The tracker's newest estimate of the diver, as the servo needs it.
-
-    ``stamp`` (s, the image's header stamp), ``state`` one of "searching" | "tracking" |
-    "lost" (anything else counts as lost), ``x``/``y`` the image position (px, origin top
-    left, y down), ``image_w``/``image_h`` (px), ``vx``/``vy`` the tracker's image velocity
-    (px/s, NaN if unknown), ``range_proxy`` a quantity that GROWS as the diver gets closer
-    (apparent size as a fraction of image height, or the tracker's amplitude; NaN if
-    unknown, then surge stays at zero; a value <= 0 is not physical and commands no
-    surge). ``coasting`` is true when no measurement corrected the track at ``stamp``
-    (the position is a prediction) and ``time_since_update`` (s) is how long before
-    ``stamp`` the last measurement was (NaN if unknown: taken as 0). No validation here:
-    the servo copes with anything.
-    """
-
-    stamp: float
-    state: str
-    x: float
-    y: float
-    image_w: float
-    image_h: float
-    vx: float = math.nan
-    vy: float = math.nan
-    range_proxy: float = math.nan
-    coasting: bool = False
-    time_since_update: float = 0.0
-
-    def measured_at(self) -> float:
-        """Stamp (s) of the measurement this estimate rests on: ``stamp -
-        time_since_update`` (``stamp`` when that is unknown or negative)."""
-        tsu = self.time_since_update
-        if _finite(tsu) and tsu > 0.0:
-            return self.stamp - tsu
-        return self.stamp
 
 
 @dataclass(frozen=True)

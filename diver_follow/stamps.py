@@ -20,6 +20,11 @@
 
 ``StampTimeline``
     A guard and a clock together, what a node holds for its input stream.
+
+Conversions between a header stamp (any object with integer ``sec`` and ``nanosec``,
+e.g. ``builtin_interfaces/Time``) and seconds or nanoseconds: ``stamp_to_sec``,
+``sec_to_stamp`` (its inverse: ``stamp_to_sec`` of the parts of ``t`` gives ``t`` back),
+``stamp_to_ns``, ``ns_to_stamp``.
 """
 
 from __future__ import annotations
@@ -27,10 +32,41 @@ from __future__ import annotations
 import math
 from collections import deque
 
-__all__ = ["JUMP_CONFIRM", "StampClock", "StampGuard", "StampTimeline", "VERDICTS"]
+__all__ = ["JUMP_CONFIRM", "NS_PER_S", "StampClock", "StampGuard", "StampTimeline", "VERDICTS",
+           "ns_to_stamp", "sec_to_stamp", "stamp_to_ns", "stamp_to_sec"]
 
 VERDICTS = ("ok", "stale", "outlier", "jump")
 JUMP_CONFIRM = 3   # consecutive mutually consistent outliers that make a new timeline
+NS_PER_S = 1_000_000_000
+
+
+def stamp_to_sec(stamp) -> float:
+    """Seconds of a header stamp: ``sec + nanosec * 1e-9``."""
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def sec_to_stamp(t: float) -> tuple[int, int]:
+    """(sec, nanosec) of ``t`` seconds, nanosec rounded; (0, 0) for ``t`` < 0 (a header
+    stamp cannot be negative). ValueError for a non-finite ``t``."""
+    if not math.isfinite(t):
+        raise ValueError(f"stamp {t!r} s is not finite")
+    if t <= 0.0:
+        return 0, 0
+    sec = int(t // 1)
+    nsec = int(round((t - sec) * 1e9))
+    if nsec >= NS_PER_S:
+        sec, nsec = sec + 1, nsec - NS_PER_S
+    return sec, nsec
+
+
+def stamp_to_ns(stamp) -> int:
+    """Integer nanoseconds of a header stamp."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> tuple[int, int]:
+    """(sec, nanosec) of ``ns`` integer nanoseconds (>= 0)."""
+    return ns // NS_PER_S, ns % NS_PER_S
 
 
 class StampGuard:

@@ -41,6 +41,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .stamps import stamp_to_sec
+from .types import TRACK_STATES
+from .types import Estimate as TrackMessage
+
 _F32, _I32 = 7, 5  # sensor_msgs/PointField FLOAT32, INT32
 
 SCALAR_FIELDS = [
@@ -178,10 +182,6 @@ class DecodedSpectra:
     candidates: np.ndarray
     frame_rate: float
     status: str = "ok"
-
-
-def stamp_to_sec(stamp) -> float:
-    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
 
 
 def _layout_signature(n_bins: int) -> tuple:
@@ -322,28 +322,6 @@ def decode_spectra(msg) -> DecodedSpectra:
 TRACK_KEYS = ("x", "y", "cov_xx", "cov_xy", "cov_yy", "vx", "vy", "confidence", "kick_hz",
               "direction", "coasting", "time_since_update", "image_w", "image_h",
               "range_proxy")
-TRACK_STATES = ("searching", "tracking", "coasting", "lost")
-
-
-@dataclass(frozen=True)
-class TrackMessage:
-    stamp: float
-    state: str
-    x: float
-    y: float
-    cov_xx: float
-    cov_xy: float
-    cov_yy: float
-    vx: float
-    vy: float
-    confidence: float
-    kick_hz: float
-    direction: int
-    coasting: bool
-    time_since_update: float
-    image_w: float
-    image_h: float
-    range_proxy: float
 
 
 def encode_track(values: dict, state: str, header, hardware_id: str = "camera"):

@@ -33,7 +33,10 @@ from diver_follow.tracking import DiverTracker, TrackerConfig, reported_state  #
 
 FIXTURE = ROOT / "test" / "fixtures" / "tracker_bags.json"
 BAGS = ("negative", "ocean", "pool", "two_divers")
-RTOL, ATOL = 1e-6, 1e-6
+# The detector's float32 candidates differ by up to ~4e-7 (relative) with the process's
+# library state (measured: rclpy imported before the run), which the tracker carries into
+# its estimates as up to ~2e-5 px or px^2; the tolerances sit just above that.
+RTOL, ATOL = 1e-5, 1e-4
 
 
 def _round(v: float) -> float | None:

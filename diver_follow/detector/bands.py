@@ -12,27 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..types import bhattacharyya
+
 EPS = np.float32(1e-6)
-
-
-def bhattacharyya(p: np.ndarray, q: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Bhattacharyya coefficient of amplitude spectra ``p`` (bins along ``axis``: -1 for
-    (..., F), 0 for (F, K)) and ``q`` (F,), as float32.
-
-    Both are treated as distributions (negatives clipped to 0, normalised to unit sum):
-    sum_i sqrt(p_i q_i) / sqrt(sum p * sum q); 1 = same shape, 0 = disjoint support or an
-    all-zero spectrum.
-    """
-    p = np.maximum(np.asarray(p, np.float32), np.float32(0.0))
-    q = np.maximum(np.asarray(q, np.float64), 0.0)
-    qs = float(q.sum())
-    if qs <= 0:
-        return np.zeros(np.delete(p.shape, axis % p.ndim), np.float32)
-    sq = np.sqrt(q / qs).astype(np.float32)
-    num = sq @ np.sqrt(p) if axis % p.ndim == 0 and p.ndim > 1 else np.sqrt(p) @ sq
-    ps = p.sum(axis=axis)
-    bc = num / np.sqrt(np.maximum(ps, np.float32(1e-30)))
-    return np.clip(np.where(ps > 0, bc, np.float32(0.0)), 0.0, 1.0).astype(np.float32)
 
 
 def as_slice(ix: np.ndarray):

@@ -11,6 +11,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 
 from diver_follow.params import ParamError
+from diver_follow.stamps import sec_to_stamp
 
 # Cameras and bags publish best effort: a reliable subscriber would hear nothing.
 CAMERA_QOS = qos_profile_sensor_data
@@ -48,11 +49,8 @@ def header_at(stamp_sec: float, frame_id: str):
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header
 
-    sec = int(stamp_sec // 1)
-    nsec = int(round((stamp_sec - sec) * 1e9))
-    if nsec >= 1_000_000_000:
-        sec, nsec = sec + 1, nsec - 1_000_000_000
-    return Header(stamp=Time(sec=max(sec, 0), nanosec=max(nsec, 0)), frame_id=frame_id)
+    sec, nsec = sec_to_stamp(stamp_sec)
+    return Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame_id)
 
 
 class RateMeter:

@@ -24,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 
 from diver_follow.bags import BagError
+from diver_follow.stamps import stamp_to_ns
 from diver_follow.tools.demo_report import analyse
 from diver_follow.tools.nodeprocs import (CAMERA, OUTPUTS, prepare_run, spin_until,
                                           start_nodes, stop_nodes, wait_for)
@@ -94,7 +95,7 @@ def run_demo(a) -> int:
 
 
 def _stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    return stamp_to_ns(msg.header.stamp)
 
 
 def _arrival_logger(arrivals):

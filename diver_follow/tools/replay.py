@@ -35,6 +35,7 @@ from sensor_msgs.msg import Image
 from diver_follow import image as im
 from diver_follow.bags import BagError, BagRecorder, open_bag
 from diver_follow.nodes.common import header_at
+from diver_follow.stamps import stamp_to_sec
 
 
 def msg_class(msgtype: str):
@@ -180,7 +181,7 @@ class BagPlayer(Node):
                                       throttle_duration_sec=2.0)
             return
         h = msg.header
-        header = header_at(h.stamp.sec + h.stamp.nanosec * 1e-9, h.frame_id)
+        header = header_at(stamp_to_sec(h.stamp), h.frame_id)
         out = im.numpy_to_image(bgr, "bgr8", header=header)
         self.raw_pubs[topic].publish(out)
         if self.on_image_sent is not None:

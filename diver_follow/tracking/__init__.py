@@ -15,6 +15,7 @@ The detector hands over, once per frame, a ranked list of :class:`Candidate` (be
 * ``tracker``: ``DiverTracker``, which runs them per frame.
 """
 
+from ..types import FILTER_STATES
 from .config import TRACKER_PARAMS, TrackerConfig
 from .estimate import Candidate, TrackEstimate, reported_state
 from .motion import DiverMotionModel
@@ -23,7 +24,7 @@ from .tracker import MAX_COORD_PX, MAX_WARNINGS, DiverTracker
 from .tracklets import MAX_TRACKLETS
 from .ukf import FilterFailure
 
-STATES = ("searching", "tracking", "lost")
+STATES = FILTER_STATES
 
 __all__ = [
     "MAX_COORD_PX", "MAX_TRACKLETS", "MAX_WARNINGS", "STATES", "TRACKER_PARAMS", "Candidate",

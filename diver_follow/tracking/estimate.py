@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..types import COASTING, SEARCHING, TRACKING
+
 @dataclass(frozen=True, eq=False)
 class Candidate:
     """One detector response: image centre (px), score (higher is better), the winning
@@ -54,13 +56,13 @@ class TrackEstimate:
 
     @property
     def has_track(self) -> bool:
-        return self.state != "searching"
+        return self.state != SEARCHING
 
 
 def reported_state(est: TrackEstimate, predict_timeout: float) -> str:
     """The state to publish for ``est``: "coasting" for a "tracking" estimate whose last
     measurement is more than ``predict_timeout`` s old (its mean is no longer even
     predicted, only held), else ``est.state``. Consumers count "coasting" as lost."""
-    if est.state == "tracking" and est.time_since_update > predict_timeout:
-        return "coasting"
+    if est.state == TRACKING and est.time_since_update > predict_timeout:
+        return COASTING
     return est.state

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from ..types import bhattacharyya as _bc
 from .estimate import Candidate
 
 def _normalised(spectrum: np.ndarray | None) -> np.ndarray | None:
@@ -22,11 +23,13 @@ def _normalised(spectrum: np.ndarray | None) -> np.ndarray | None:
 
 
 def bhattacharyya(p: np.ndarray, q: np.ndarray) -> float:
-    """Bhattacharyya coefficient of two amplitude spectra (normalised here), in [0, 1]."""
+    """Bhattacharyya coefficient (``types.bhattacharyya``, float64) of two amplitude
+    spectra of the same length, in [0, 1]; NaN when either is missing, empty, non-finite
+    or all zero, or their lengths differ."""
     pn, qn = _normalised(p), _normalised(q)
     if pn is None or qn is None or pn.shape != qn.shape:
         return math.nan
-    return float(min(1.0, np.sum(np.sqrt(pn * qn))))
+    return float(_bc(pn, qn, dtype=np.float64))
 
 
 class Signature:
@@ -75,6 +78,6 @@ class Signature:
         if self.spectrum is not None:
             spec = self._on_grid(c)
             if spec is not None:
-                parts.append(float(min(1.0, np.sum(np.sqrt(spec * self.spectrum)))))
+                parts.append(float(_bc(spec, self.spectrum, dtype=np.float64)))
         return math.prod(parts) if parts else math.nan
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import UnscentedKalmanFilter
 
+from ..types import LOST, SEARCHING, TRACKING
 from .config import TrackerConfig
 from .estimate import Candidate
 from .signature import Signature
@@ -119,15 +120,15 @@ def lifecycle_event(tr: Track, stamp: float, cfg: TrackerConfig) -> str:
         return "forgotten"
     if tr.confirmed and not tr.lost and tsu > cfg.lost_timeout:
         tr.lost = True
-        return "lost"
+        return LOST
     return ""
 
 
 def state_at(tr: Track | None, tsu: float, cfg: TrackerConfig) -> str:
     """The state of ``tr`` ``tsu`` s after its last measurement (for a look-ahead)."""
     if tr is None or not tr.confirmed or tsu > cfg.forget_timeout:
-        return "searching"
-    return "lost" if tsu > cfg.lost_timeout else "tracking"
+        return SEARCHING
+    return LOST if tsu > cfg.lost_timeout else TRACKING
 
 
 def note_evidence(tr: Track, stamp: float, cfg: TrackerConfig) -> None:

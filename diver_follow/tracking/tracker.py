@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from ..stamps import StampGuard
+from ..types import LOST, SEARCHING, TRACKING
 from . import gating, tracklets, ukf
 from .config import TrackerConfig
 from .estimate import Candidate, TrackEstimate
@@ -85,8 +86,8 @@ class DiverTracker:
         """"searching", "tracking" or "lost" at the filter's time."""
         tr = self._track
         if tr is None or not tr.confirmed:
-            return "searching"
-        return "lost" if tr.lost else "tracking"
+            return SEARCHING
+        return LOST if tr.lost else TRACKING
 
     @property
     def time(self) -> float | None:
@@ -212,7 +213,7 @@ class DiverTracker:
             self._track = None
             self.stats["forgotten"] += 1
             return None
-        if event == "lost":
+        if event == LOST:
             self.stats["lost_events"] += 1
         return tr
 
@@ -224,7 +225,7 @@ class DiverTracker:
             self._start(cands, stamp)
             return self._track is not None
         measured = self._associate(tr, cands, stamp, refresh_sigmas=(dt == 0.0))
-        if self._track is not None and self.state == "searching" and not measured:
+        if self._track is not None and self.state == SEARCHING and not measured:
             if cands:
                 self._start(cands, stamp)
                 return True
@@ -380,8 +381,8 @@ class DiverTracker:
 
     def _make_estimate(self, tr: Track | None, stamp: float, state: str, measured: bool,
                        tsu: float) -> TrackEstimate:
-        if tr is None or state == "searching":
-            return TrackEstimate(stamp=stamp, state="searching", x=math.nan, y=math.nan,
+        if tr is None or state == SEARCHING:
+            return TrackEstimate(stamp=stamp, state=SEARCHING, x=math.nan, y=math.nan,
                                  cov=np.array(_NAN2), confidence=0.0, kick_hz=math.nan,
                                  direction=-1, velocity=(math.nan, math.nan),
                                  coasting=False, time_since_update=math.nan)
