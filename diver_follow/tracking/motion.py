@@ -63,11 +63,13 @@ class DiverMotionModel:
     """
 
     def __init__(self, cfg: TrackerConfig) -> None:
+        """``image_size`` (w, h px) is set by the tracker when known (None: no pull)."""
         self.cfg = cfg
         self.image_size: tuple[float, float] | None = None
 
     # --- pieces ------------------------------------------------------------------------
     def border_pull(self, p: np.ndarray) -> np.ndarray:
+        """Inward pull b(p) (px/s) at image position ``p`` (px); zero without an image size."""
         if self.image_size is None or self.cfg.border_pull_px_s <= 0.0:
             return np.zeros(2)
         w, h = self.image_size
@@ -81,12 +83,14 @@ class DiverMotionModel:
 
     @staticmethod
     def heading_frame(h: np.ndarray) -> tuple[float, np.ndarray]:
+        """(m, e) of heading ``h``: m = min(|h|, 1), e its unit vector ((1, 0) when m = 0)."""
         m = float(np.hypot(h[0], h[1]))
         if m < 1e-9:
             return 0.0, np.array([1.0, 0.0])
         return min(m, 1.0), h / m
 
     def saturate(self, v: np.ndarray) -> np.ndarray:
+        """``v`` (px/s) with its speed passed through v_max tanh(|v| / v_max)."""
         s = float(np.hypot(v[0], v[1]))
         if s < 1e-12:
             return np.zeros(2)
@@ -94,6 +98,7 @@ class DiverMotionModel:
         return v * (vmax * math.tanh(s / vmax) / s)
 
     def drift(self, u: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """Drift v_d (px/s) of the 'position' model from velocity ``u`` and heading ``h``."""
         m, e = self.heading_frame(h)
         gamma = self.cfg.perp_drift_gain
         uf = float(u @ e) * e
@@ -132,6 +137,7 @@ class DiverMotionModel:
         return np.concatenate([p, v])
 
     def noise_density(self, heading: np.ndarray) -> np.ndarray:
+        """Heading-frame noise density C (2x2, px^2/s) rotated into image axes."""
         cfg = self.cfg
         m, e = self.heading_frame(heading)
         c, s = float(e[0]), float(e[1])
@@ -143,6 +149,7 @@ class DiverMotionModel:
         return 0.5 * (C + C.T)
 
     def Q(self, dt: float, heading: np.ndarray, dim_x: int) -> np.ndarray:
+        """Process noise over ``dt`` s for a ``dim_x``-state (2: px^2; 4: with px/s)."""
         C = self.noise_density(heading)
         if dim_x == 2:
             return C * dt

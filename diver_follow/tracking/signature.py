@@ -56,6 +56,8 @@ class Signature:
         return spec if spec.shape == self.spectrum.shape else None
 
     def update(self, c: Candidate, alpha: float) -> None:
+        """Blend candidate ``c``'s kick frequency (Hz) and spectrum in with weight ``alpha``
+        (the first update takes them as they are)."""
         a = 1.0 if self.updates == 0 else alpha
         if math.isfinite(c.kick_hz) and c.kick_hz > 0.0:
             self.kick_hz = (c.kick_hz if not math.isfinite(self.kick_hz)
