@@ -28,7 +28,7 @@ if str(ROOT) not in sys.path:
 
 from diver_follow.bags import iter_images  # noqa: E402
 from diver_follow.pipeline import Pipeline, candidates_from_spectra  # noqa: E402
-from diver_follow.tools.sources import to_luminance  # noqa: E402
+from diver_follow.image import luminance  # noqa: E402
 from diver_follow.tracking import DiverTracker, TrackerConfig, reported_state  # noqa: E402
 
 FIXTURE = ROOT / "test" / "fixtures" / "tracker_bags.json"
@@ -58,7 +58,7 @@ def run_pipeline(name: str) -> tuple[list, list]:
     timeout = pipe.tracker_config.predict_timeout
     rows, frames = [], []
     for stamp, img, _enc in iter_images(ROOT / "bags" / name):
-        lum = to_luminance(img)
+        lum = luminance(img)
         out = pipe.step(lum, stamp)
         rows.append(_row(out.estimate, timeout))
         cands = None if out.spectra is None else candidates_from_spectra(out.spectra)
