@@ -72,7 +72,7 @@ tracker:
     # frame_id for outputs when none came with the spectra (timer outputs before any spectra)
     frame_id: ""
     # UKF state: 'position' = (x, y) as in the paper (5 sigma points); 'velocity' = (x, y, vx, vy)
-    #   (9 sigma points; measured not better)
+    #   (9 sigma points)
     state_model: "position"
     # 1-sigma noise of a detection centre, per axis; px; [0.5, 500]
     meas_noise_px: 10.0

@@ -12,7 +12,7 @@ TRACKER_PARAMS: tuple[ParamSpec, ...] = (
     # filter
     ParamSpec("state_model", "position",
               "UKF state: 'position' = (x, y) as in the paper (5 sigma points); "
-              "'velocity' = (x, y, vx, vy) (9 sigma points; measured not better)",
+              "'velocity' = (x, y, vx, vy) (9 sigma points)",
               choices=("position", "velocity")),
     ParamSpec("ukf_alpha", 1.0, "Merwe sigma-point spread alpha (small state: 0.1-1)",
               lo=0.1, hi=1.0),
@@ -48,7 +48,7 @@ TRACKER_PARAMS: tuple[ParamSpec, ...] = (
               lo=0.0, hi=1.0),
     ParamSpec("drift_noise_gain", 4.0,
               "'position' model: Q += gain x drift_dt^2 x Cov(drift input u); > 1 for the "
-              "time correlation of u (4 gives NIS ~ 2 on generated data)",
+              "time correlation of u",
               lo=0.0, hi=100.0),
     ParamSpec("side_velocity_tau_s", 1.0,
               "'velocity' model: decay time of the velocity across the heading",
