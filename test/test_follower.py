@@ -12,7 +12,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
@@ -23,21 +22,9 @@ from sensor_msgs.msg import Image  # noqa: E402
 
 from diver_follow import image as im  # noqa: E402
 from diver_follow.nodes.common import CAMERA_QOS, header_at  # noqa: E402
+from test_faults import FPS, kicking_frame  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-W, H, FPS = 320, 240, 10.0
-
-
-def kicking_frame(k: int) -> np.ndarray:
-    """Grey water with noise and a patch whose brightness swings at 1.5 Hz."""
-    rng = np.random.default_rng(k % 997)
-    img = np.full((H, W), 90, np.float32) + rng.normal(0, 3, (H, W)).astype(np.float32)
-    yy, xx = np.mgrid[0:H, 0:W]
-    blob = np.exp(-(((xx - 100) / 22.0) ** 2 + ((yy - 130) / 16.0) ** 2))
-    img += (60 * math.sin(2 * math.pi * 1.5 * k / FPS)) * blob.astype(np.float32)
-    return np.clip(img, 0, 255).astype(np.uint8)
-
-
 def test_follower_turns_camera_frames_into_thrust_in_one_process(tmp_path, ros_context,
                                                                  executor):
     params = tmp_path / "p.yaml"
