@@ -115,6 +115,28 @@ def test_discovery_of_a_video_clip(clips):
     assert c["diver"].gt[0].boxes == [tuple(float(v) for v in b) for b in truth["diver"][0]]
 
 
+def test_resampled_clip_keeps_every_nth_frame_and_scales_boxes(clips):
+    root, truth = clips
+    c = {x.name: x for x in discover_clips(root)}["diver"]
+    full = list(c.frames())
+    r = dataset.resampled(c, every=3, scale=0.5)
+    got = list(r.frames())
+    assert r.fps == pytest.approx(FPS / 3) and not r.negative
+    assert [i for i, _, _ in got] == list(range(len(full[::3])))
+    assert [s for _, s, _ in got] == pytest.approx([i * 3 / FPS for i in range(len(got))])
+    for (j, _, img), (i, _, src) in zip(got, full[::3]):
+        assert img.shape[:2] == (SIZE[1] // 2, SIZE[0] // 2)
+        want = cv2.resize(src, (SIZE[0] // 2, SIZE[1] // 2), interpolation=cv2.INTER_AREA)
+        assert np.array_equal(img, want)
+        assert r.gt[j].boxes == [tuple(v * 0.5 for v in b) for b in c.gt[i].boxes]
+        assert r.gt[j].centres == [tuple(v * 0.5 for v in p) for p in c.gt[i].centres]
+    same = dataset.resampled(c)
+    assert same.gt == c.gt and len(list(same.frames())) == len(full)
+    for bad in ({"every": 0}, {"every": 1.5}, {"scale": 0.0}, {"scale": float("nan")}):
+        with pytest.raises(DatasetError, match="every|scale"):
+            dataset.resampled(c, **bad)
+
+
 # ------------------------------------------------------------ the always-centre baseline
 def test_always_centre_baseline_numbers(clips):
     root, truth = clips
@@ -226,6 +248,19 @@ def test_results_footage_end_to_end(clips, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results", "--footage",
                           str(tmp_path / "nothing")], cwd=ROOT, capture_output=True, text=True)
     assert bad.returncode == 2 and "no such folder" in bad.stderr
+    half = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results",
+                           "--footage", str(root), "--every", "2", "--scale", "0.5"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert half.returncode == 0, half.stderr
+    assert "1 frame in 2 kept" in half.stdout and "x0.5" in half.stdout
+    assert "| negative (negative) | 5.00 (video) | always centre |" in half.stdout
+    bad = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results",
+                          "--footage", str(root), "--every", "0"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "every: a whole number" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results",
+                          "--every", "2"], cwd=ROOT, capture_output=True, text=True)
+    assert bad.returncode != 0 and "need --footage" in bad.stderr
 
 
 # ------------------------------------------------------------ the real clips

@@ -105,6 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "(clips and generated scenes) and add AUCs and thresholds to the table")
     s.add_argument("--roc-seconds", type=float, default=8.0,
                    help="length of each generated scene in the ROC (s)")
+    s.add_argument("--every", type=int, default=1, metavar="N",
+                   help="with --footage: keep every N-th frame of each clip (its frame rate / "
+                   "N): how the result depends on the camera's frame rate")
+    s.add_argument("--scale", type=float, default=1.0, metavar="F",
+                   help="with --footage: resize every frame (and box) by F: how the result "
+                   "depends on the image size")
 
     s = sub.add_parser("kick-rate", help="measure each annotated diver's kick frequency in "
                        "a folder of clips (box-following crops, spectrum over its 1/f fit)")
@@ -250,12 +256,14 @@ def cmd_evaluate(a):
 
 def cmd_results(a):
     if a.footage is None:
-        if a.roc or a.fps is not None or a.out:
-            raise SystemExit("diver-follow results: --roc, --fps and --out need --footage DIR")
+        if a.roc or a.fps is not None or a.out or a.every != 1 or a.scale != 1.0:
+            raise SystemExit("diver-follow results: --roc, --fps, --out, --every and --scale "
+                             "need --footage DIR")
         print(results_table(seconds=a.seconds, as_json=a.json, params=a.params))
         return 0
     res = dataset.dataset_results(a.footage, params=a.params, fps=a.fps, roc=bool(a.roc),
-                                  scene_seconds=a.roc_seconds, log=dataset.stderr_log)
+                                  scene_seconds=a.roc_seconds, log=dataset.stderr_log,
+                                  every=a.every, scale=a.scale)
     if a.roc:
         separation.plot_separation(res["_samplers"], a.roc)
     md = dataset.format_markdown(res)

@@ -65,14 +65,45 @@ class Clip:
     fps: float                   # frames per second used for the stamps
     fps_from: str                # "fps.txt" | "info.md" | "video" | "--fps"
     gt: dict = field(default_factory=dict)   # frame (0-based) -> GTFrame; {} = negative
+    every: int = 1               # keep every n-th source frame (fps is already divided)
+    scale: float = 1.0           # resize factor of every frame (gt is already scaled)
 
     @property
     def negative(self) -> bool:
         return not any(g.boxes for g in self.gt.values())
 
     def frames(self):
-        """``(index, stamp_s, image)`` for every frame, stamp = index / fps."""
-        return open_source(self.source, fps=self.fps).frames()
+        """``(index, stamp_s, image)`` for every kept frame, stamp = index / fps."""
+        src = open_source(self.source, fps=self.fps * self.every).frames()
+        if self.every == 1 and self.scale == 1.0:
+            yield from src
+            return
+        for i, _, img in src:
+            if i % self.every:
+                continue
+            if self.scale != 1.0:
+                h, w = img.shape[:2]
+                size = (max(1, int(round(w * self.scale))), max(1, int(round(h * self.scale))))
+                img = cv2.resize(img, size, interpolation=cv2.INTER_AREA if self.scale < 1.0
+                                 else cv2.INTER_LINEAR)
+            j = i // self.every
+            yield j, j / self.fps, img
+
+
+def resampled(clip: Clip, every: int = 1, scale: float = 1.0) -> Clip:
+    """``clip`` as a camera would have given it at ``1 / every`` of its frame rate (every
+    n-th frame) and ``scale`` times its size (boxes scaled the same way): how a result
+    depends on frame rate and image size, on the same footage."""
+    if int(every) != every or every < 1:
+        raise DatasetError(f"every: a whole number of frames >= 1, not {every!r}")
+    if not (math.isfinite(scale) and 0.05 <= scale <= 8.0):
+        raise DatasetError(f"scale: a factor in [0.05, 8], not {scale!r}")
+    every = int(every)
+    gt = {i // every: GTFrame([tuple(v * scale for v in b) for b in g.boxes],
+                              [tuple(v * scale for v in c) for c in g.centres])
+          for i, g in clip.gt.items() if i % every == 0}
+    return Clip(clip.name, clip.folder, clip.source, clip.fps / every, clip.fps_from, gt,
+                every=every, scale=float(scale))
 
 
 def read_clip_truth(path) -> dict[int, GTFrame]:
@@ -230,14 +261,16 @@ def score_clip(clip: Clip, params=None, methods=METHODS, sampler=None, log=None)
 
 
 def dataset_results(root, params=None, fps=None, roc: bool = False,
-                    scene_seconds: float = ROC_SCENE_SECONDS, log=None) -> dict:
+                    scene_seconds: float = ROC_SCENE_SECONDS, log=None, every: int = 1,
+                    scale: float = 1.0) -> dict:
     """Score every clip in ``root`` with every method; with ``roc`` also the separation
-    of the final score and its cues on the clips and on generated scenes."""
+    of the final score and its cues on the clips and on generated scenes; ``every`` and
+    ``scale`` resample every clip first (``resampled``)."""
     t0 = time.perf_counter()
-    clips = discover_clips(root, fps)
+    clips = [resampled(c, every, scale) for c in discover_clips(root, fps)]
     clips_s = RegionSampler() if roc else None
     res: dict = {"footage": str(root), "params": str(params) if params else None,
-                 "clips": {}}
+                 "every": int(every), "scale": float(scale), "clips": {}}
     for c in clips:
         res["clips"][c.name] = {"fps": c.fps, "fps_from": c.fps_from,
                                 "negative": c.negative,
@@ -283,13 +316,22 @@ def _num(v, digits=3):
     return "n/a" if v is None else f"{v:.{digits}g}" if abs(v) < 1e-2 else f"{v:.{digits}f}"
 
 
+def _resampling(res: dict) -> str:
+    every, scale = res.get("every", 1), res.get("scale", 1.0)
+    if every == 1 and scale == 1.0:
+        return ""
+    return (f" Every clip resampled: 1 frame in {every} kept (the fps column is the rate "
+            f"that leaves), frames resized x{scale:g}, boxes with them.")
+
+
 def format_markdown(res: dict) -> str:
     """The clip table (and, with a separation, its AUC and threshold tables)."""
     out = [f"Real footage: `{res['footage']}`"
            + (f", parameters `{res['params']}`" if res.get("params") else ", default "
               "parameters") + ". Baselines: the paper's modes are the same parameters "
            "with `layout: paper` and `scoring: ratio` / `bhattacharyya`; always centre "
-           "reports the image centre as tracking in every frame.", "",
+           "reports the image centre as tracking in every frame."
+           + _resampling(res), "",
            "| clip | fps | method | frames | hit rate | centre error median | acquire after "
            "window | re-acq. | false-track /1000 | fragments |",
            "|---|---|---|---|---|---|---|---|---|---|"]
