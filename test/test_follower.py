@@ -84,3 +84,49 @@ def test_follower_turns_camera_frames_into_thrust_in_one_process(tmp_path, ros_c
     assert proc.returncode == 0, err[-2000:]
     assert "Traceback" not in err, err[-2000:]
     assert "follower ready" in err, err[-2000:]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
+def test_follower_stops_cleanly_while_frames_flow(ros_context, executor, sig):
+    """The stop lands while camera frames keep coming (and the detector processes and
+    publishes them): exit status 0, not a crash (-11 was seen in ~2 of 100 runs with
+    rclpy's own signal handlers shutting the context down under the publishing nodes).
+    test/stress_follower_sigint.py repeats this many times."""
+    from sensor_msgs.msg import PointCloud2
+
+    from diver_follow.nodes.common import STREAM_QOS
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "scripts" / "follower"), "--ros-args",
+         "-p", "servo:enabled_at_start:=true"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    io = Node("follower_stop_io", context=ros_context)
+    pub = io.create_publisher(Image, "image", CAMERA_QOS)
+    spectra = []
+    io.create_subscription(PointCloud2, "diver/spectra", spectra.append, STREAM_QOS)
+    executor.add_node(io)
+    fps = 30.0
+    k, next_t, sent_at = 0, time.monotonic(), None
+    try:
+        end = time.monotonic() + 90.0
+        while time.monotonic() < end and proc.poll() is None:
+            now = time.monotonic()
+            if now >= next_t:
+                pub.publish(im.numpy_to_image(kicking_frame(k), "mono8",
+                                              header=header_at(1000.0 + k / fps, "camera")))
+                k += 1
+                next_t = max(next_t + 1.0 / fps, now)
+            executor.spin_once(timeout_sec=0.005)
+            if sent_at is None and len(spectra) >= 5:
+                proc.send_signal(sig)          # frames keep coming after this
+                sent_at = (k, len(spectra))
+        assert sent_at is not None, f"no spectra after {k} frames"
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, (proc.returncode, sent_at, err[-2000:])
+    assert "Traceback" not in err, err[-2000:]

@@ -236,3 +236,79 @@ def test_spin_stops_on_a_real_shutdown(ros_context):
         from rclpy.executors import ExternalShutdownException, ShutdownException
         assert isinstance(exc, (ExternalShutdownException, ShutdownException)), exc
     assert fired and not ros_context.ok()
+
+
+class _WakeCounter:
+    def __init__(self):
+        self.wakes = 0
+
+    def wake(self):
+        self.wakes += 1
+
+
+def test_stop_signals_takes_the_signal_in_its_thread_and_wakes_the_executor():
+    """The stop is taken by StopSignals' own thread (sigwait) and only sets a flag and
+    wakes the executor: no handler runs in the thread that spins."""
+    old = {s: signal.getsignal(s) for s in common.STOP_SIGNALS}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, common.STOP_SIGNALS)
+    try:
+        stop = common.StopSignals()              # its thread inherits the blocked mask
+        ex = _WakeCounter()
+        stop.attach(ex)
+        assert not stop.is_set() and stop.signum is None
+        signal.pthread_kill(stop._thread.ident, signal.SIGTERM)
+        assert stop.event.wait(5.0)
+        assert stop.signum == signal.SIGTERM and ex.wakes == 1
+        stop._thread.join(5.0)
+        assert not stop._thread.is_alive()
+        stop.detach()
+        late = _WakeCounter()
+        stop.attach(late)                        # a stop that came first wakes at once
+        assert late.wakes == 1
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def test_stop_signals_python_handler_only_sets_the_flag():
+    old = {s: signal.getsignal(s) for s in common.STOP_SIGNALS}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, common.STOP_SIGNALS)
+    try:
+        stop = common.StopSignals()
+        ex = _WakeCounter()
+        stop.attach(ex)
+        assert signal.getsignal(signal.SIGINT) == stop._on_python_signal
+        stop._on_python_signal(signal.SIGINT, None)   # as Python calls it
+        assert stop.is_set() and stop.signum == signal.SIGINT and ex.wakes == 0
+        # end its thread (left waiting, it would take this process's later signals)
+        signal.pthread_kill(stop._thread.ident, signal.SIGTERM)
+        stop._thread.join(5.0)
+        assert not stop._thread.is_alive() and stop.signum == signal.SIGINT
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def test_spin_ends_on_the_stop_event_with_the_context_still_valid(ros_context):
+    import threading
+
+    node = Node("spin_stop_event_probe", context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    stop = threading.Event()
+    ticks = []
+
+    def tick():
+        ticks.append(1)
+        if len(ticks) == 3:
+            stop.set()
+    node.create_timer(0.01, tick)
+    try:
+        common.spin_until_shutdown(ex, stop)
+        assert len(ticks) == 3 and ros_context.ok()
+    finally:
+        ex.remove_node(node)
+        node.destroy_node()
+        ex.shutdown()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 import time
 from typing import Callable, Sequence
 
@@ -161,21 +162,21 @@ def keep_large_buffers_mapped(mmap_threshold: int = 16 << 20,
     return mallopt(_M_TRIM_THRESHOLD, int(trim_threshold)) == 1 and ok
 
 
-def spin_until_shutdown(executor) -> None:
-    """Spin ``executor`` until its context is shut down (SIGINT/SIGTERM or rclpy.shutdown).
+def spin_until_shutdown(executor, stop: "threading.Event | None" = None) -> None:
+    """Spin ``executor`` until ``stop`` is set (``StopSignals``: SIGINT/SIGTERM) or its
+    context is shut down (rclpy.shutdown).
 
     spin_once in a loop, not spin(): the EventsExecutor's spin() waits in C++ and never
-    returns to Python, so Python's SIGINT/SIGTERM handling (KeyboardInterrupt, rclpy's
-    shutdown) would not run until the next callback.
+    returns to Python; ``StopSignals`` wakes the executor so the loop sees ``stop`` at once.
 
-    A signal that lands between the context check and the wait-set build makes the
+    A shutdown that lands between the context check and the wait-set build makes the
     SingleThreadedExecutor raise RCLError (a RuntimeError: "the given context is not valid,
     either rcl_init() was not called or rcl_shutdown() was called"), not
     ExternalShutdownException. With the context shut down that is the shutdown it says it
     is, and the loop ends; a RuntimeError while the context is still valid is a real fault
     and is re-raised.
     """
-    while executor.context.ok():
+    while executor.context.ok() and not (stop is not None and stop.is_set()):
         try:
             executor.spin_once(timeout_sec=SPIN_WAKE_S)
         except RuntimeError:
@@ -189,14 +190,69 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 def hold_stop_signals() -> None:
     """Block SIGINT/SIGTERM in this thread (and the threads it starts from now on): a
-    stop that arrives stays pending until ``release_stop_signals``."""
+    stop that arrives stays pending until ``StopSignals`` takes it."""
     signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
 
 
-def release_stop_signals() -> None:
-    """Unblock SIGINT/SIGTERM; a pending one is delivered now, to this thread (the only
-    one that does not block it when every other thread was started while held)."""
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+class StopSignals:
+    """SIGINT/SIGTERM as an event, taken synchronously (``signal.sigwait``) by a thread of
+    its own while the signals stay blocked in every other thread (``hold_stop_signals``).
+
+    No handler ever runs inside other code: rclpy's own handlers (which shut the context
+    down from their thread while callbacks and the detector's worker may still publish or
+    take, and then raise KeyboardInterrupt wherever the main thread is) are not installed
+    (``rclpy.init(signal_handler_options=NO)``); the stop is one flag that the spin loop
+    checks, and ``attach(executor)`` makes a stop wake that executor at once. A signal
+    that still reaches Python's own handler (a thread started before the signals were
+    held does not block them) sets the same flag: Python handlers for both signals that do
+    only that are installed when this is made in the main thread. ``signum`` is the first
+    signal taken (None until then). Daemon thread: a process that ends without a signal
+    leaves it waiting.
+    """
+
+    def __init__(self):
+        self.event = threading.Event()
+        self.signum: int | None = None
+        self._lock = threading.Lock()
+        self._executor = None
+        if threading.current_thread() is threading.main_thread():
+            for sig in STOP_SIGNALS:
+                signal.signal(sig, self._on_python_signal)
+        self._thread = threading.Thread(target=self._wait, name="stop-signals", daemon=True)
+        self._thread.start()
+
+    def _on_python_signal(self, signum, _frame) -> None:
+        # between two bytecodes of the main thread, which may be inside the executor:
+        # only the flag (the spin loop sees it within SPIN_WAKE_S)
+        if self.signum is None:
+            self.signum = signum
+        self.event.set()
+
+    def _wait(self) -> None:
+        self._take(signal.sigwait(STOP_SIGNALS))
+
+    def _take(self, signum: int) -> None:
+        with self._lock:
+            if self.signum is None:
+                self.signum = signum
+            self.event.set()
+            if self._executor is not None:
+                self._executor.wake()
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+    def attach(self, executor) -> None:
+        """Wake ``executor`` on a stop (at once, if the stop already came)."""
+        with self._lock:
+            self._executor = executor
+            if self.event.is_set():
+                executor.wake()
+
+    def detach(self) -> None:
+        """No more wake-ups (before the executor is shut down)."""
+        with self._lock:
+            self._executor = None
 
 
 def run_node(factory: Callable, args=None) -> int:
@@ -205,7 +261,7 @@ def run_node(factory: Callable, args=None) -> int:
 
 
 def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None) -> int:
-    """The Jazzy main() idiom: init, spin, clean shutdown on Ctrl-C or external shutdown.
+    """The node process's main(): init, spin, an ordered clean stop on SIGINT/SIGTERM.
 
     Every node the ``factories`` build spins on one ``make_executor()`` in this process,
     the way a component container runs them (same names, topics and parameters as when
@@ -214,22 +270,27 @@ def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None
     ``DIVER_FOLLOW_EXECUTOR`` is printed as one clear line, and the process exits with
     status 2 instead of a traceback.
 
-    SIGINT/SIGTERM are held (``hold_stop_signals``; the launchers in ``scripts/`` hold
-    them from their first line, before the imports) until the node is built and added
-    to the executor, and again during the clean-up: a stop at any moment of start-up is
-    delivered once rclpy's handlers and the node exist and ends the spin, exit status 0,
-    no traceback and no log call on a shut-down context.
+    SIGINT/SIGTERM stay blocked in every thread (``hold_stop_signals``; the launchers in
+    ``scripts/`` block them from their first line, before the imports, and every thread
+    started later inherits that) and are taken by ``StopSignals``' thread; rclpy installs
+    no signal handler of its own. A stop at any moment (during start-up it waits until the
+    nodes exist) ends the spin, then, in this order: the nodes' own threads are stopped
+    and joined (``stop_work()``, where a node has one), the nodes leave the executor, the
+    executor shuts down, the nodes are destroyed, and only then is the context shut down.
+    Nothing publishes, takes or logs on a shut-down context; exit status 0, no traceback.
     """
     import os
 
     hold_stop_signals()
+    stop = StopSignals()
     import cv2
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
     cv2.setNumThreads(int(os.environ.get("OPENCV_NUM_THREADS", "1")))
     keep_large_buffers_mapped()
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
     executor = None
     code = 0
@@ -238,25 +299,31 @@ def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None
             executor, _ = make_executor()
         except ValueError as exc:
             raise ParamError(str(exc)) from None
+        stop.attach(executor)
         for factory in factories:
+            if stop.is_set():
+                break
             nodes.append(factory())
             executor.add_node(nodes[-1])
-        if ready:
+        if ready and not stop.is_set():
             nodes[-1].get_logger().info(ready)
-        release_stop_signals()  # a stop that came during start-up lands here
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        spin_until_shutdown(executor, stop.event)
+    except ExternalShutdownException:
         pass
     except ParamError as exc:
         print(f"[FATAL] parameter error: {exc}", file=sys.stderr)
         code = 2
     finally:
-        hold_stop_signals()  # a second Ctrl-C must not interrupt the clean-up
+        stop.detach()
+        for node in nodes:
+            stop_work = getattr(node, "stop_work", None)
+            if stop_work is not None:
+                stop_work()
         if executor is not None:
             for node in nodes:
                 try:
                     executor.remove_node(node)
-                except Exception:  # already gone with a shut-down executor
+                except Exception:  # a context shut down from outside (rclpy.shutdown)
                     pass
             executor.shutdown()
         for node in nodes:

@@ -396,12 +396,19 @@ class DetectorNode(Node):
             "queue_depth": self.node_params.config.queue_depth,
         }))
 
-    def destroy_node(self):
+    def stop_work(self, timeout: float = 5.0) -> None:
+        """Stop the worker thread and wait for it (it ends after the frame in hand, if
+        any); queued frames are dropped. Idempotent; ``run_nodes`` calls it before the
+        node leaves the executor, ``destroy_node`` too."""
         with self._cv:
             self._stop = True
+            self._queue.clear()
             self._cv.notify_all()
-        if self._worker.is_alive():
-            self._worker.join(timeout=5.0)
+        if self._worker.is_alive() and self._worker is not threading.current_thread():
+            self._worker.join(timeout=timeout)
+
+    def destroy_node(self):
+        self.stop_work()
         return super().destroy_node()
 
 
