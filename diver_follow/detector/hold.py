@@ -120,11 +120,14 @@ class KickHold:
         return float(d[0]), float(d[1])
 
     def step(self, luminance: np.ndarray, stamp: float, kicks) -> HoldState | None:
-        small = self._small(luminance)
+        # the reduced frame only where a hold needs it: for this frame's flow, and as the
+        # next frame's previous one while a hold is active after this step
+        small = None
         h, w = luminance.shape[:2]
         st = self.state
         out = None
         if st is not None:                       # move the hold with the flow
+            small = self._small(luminance)
             d = self._flow(small)
             if d is None or stamp - st.kick_stamp > self.max_s:
                 st = None
@@ -146,7 +149,9 @@ class KickHold:
         elif st is not None:
             out = st
         self.state = st
-        self._prev = small
+        if st is not None and small is None:
+            small = self._small(luminance)
+        self._prev = small if st is not None else None
         return out
 
 

@@ -49,8 +49,8 @@ def median(v: np.ndarray) -> float:
 
 @dataclass(eq=False)
 class MapCues:
-    """One frame's map cues (map px): pooled energies, the raw and unfaded scores, and the
-    pixels not scored (``off``)."""
+    """One frame's map cues (map px): pooled energies, the raw and unfaded scores (0 where
+    not scored), and the pixels not scored (``off``)."""
 
     band: np.ndarray
     low: np.ndarray
@@ -59,6 +59,7 @@ class MapCues:
     contrast: np.ndarray
     fade: np.ndarray
     raw: np.ndarray
+    unfaded: np.ndarray
     off: np.ndarray
 
 
@@ -86,9 +87,7 @@ class KickMapMode:
         probes = Probes(self.win, cfg, fs.samples, fs.bands, fs.measure)
         self.seeds = []
         if cfg.map_seeds > 0 and fs.resolvable:
-            unfaded = cues.frac * np.sqrt(cues.contrast)
-            unfaded[cues.off] = 0.0
-            self.seeds = probes.seed_evidence(cues.raw, unfaded, mt["peak"], fs.valid)
+            self.seeds = probes.seed_evidence(cues.raw, cues.unfaded, mt["peak"], fs.valid)
             cues.raw[cues.off] = 0.0
         smap = self._smooth(cues.raw, fs)
         det = self._report(fs, op_score(mt["peak"], mt["prom"], cfg.min_prominence))
@@ -164,15 +163,17 @@ class KickMapMode:
         ea_f = ea + floor
         frac = eb / ea_f
         contrast = eb / (bg + floor)
-        raw = frac * np.sqrt(contrast)
+        unfaded = frac * np.sqrt(contrast)
+        unfaded[off] = 0.0
         if fs.bands.first and cfg.map_max_low < 1.0:
             fade = low_fade(el / ea_f, cfg.map_max_low)
-            raw *= fade
+            raw = unfaded * fade
+            raw[off] = 0.0
         else:
             fade = np.ones_like(frac)
-        raw[off] = 0.0
+            raw = unfaded.copy()
         return MapCues(band=eb, low=el, all=ea, frac=frac, contrast=contrast, fade=fade,
-                       raw=raw, off=off)
+                       raw=raw, unfaded=unfaded, off=off)
 
     def _map_view(self, de: np.ndarray):
         """(ok, ~ok, ok.any()): ok = the map pixels that saw their scene point inside the
@@ -224,10 +225,15 @@ class KickMapMode:
         dil = cv2.dilate(smap, np.ones((2 * rad + 1, 2 * rad + 1), np.uint8))
         thr = np.full(smap.shape, np.float32(cfg.map_threshold))
         if self.prev and cfg.map_hold < 1.0:
-            yy, xx = np.mgrid[0:mh, 0:mw]
-            for px, py in self.prev:
-                near = (xx - px) ** 2 + (yy - py) ** 2 <= (2 * rad) ** 2
-                thr[near] = np.float32(cfg.map_threshold * cfg.map_hold)
+            r2 = 2 * rad
+            held = np.float32(cfg.map_threshold * cfg.map_hold)
+            for px, py in self.prev:       # the disc of radius 2 rad around each, clipped
+                y0, y1 = max(0, py - r2), min(mh, py + r2 + 1)
+                x0, x1 = max(0, px - r2), min(mw, px + r2 + 1)
+                if y0 >= y1 or x0 >= x1:
+                    continue
+                yy, xx = np.ogrid[y0:y1, x0:x1]
+                thr[y0:y1, x0:x1][(xx - px) ** 2 + (yy - py) ** 2 <= r2 * r2] = held
         peaks = np.flatnonzero((smap >= dil) & (smap >= thr))
         peaks = peaks[np.argsort(-smap.reshape(-1)[peaks], kind="stable")]
         used = np.zeros(len(g.anchors), bool)

@@ -77,22 +77,26 @@ class Probes:
         fold = self._folded(fr)
         nd, n = self.off.shape[:2]
         q = len(ax)
-        rx = ax.astype(np.int64)[:, None, None] + fold["iox"][None]          # (Q, D, N)
-        ry = ay.astype(np.int64)[:, None, None] + fold["ioy"][None]
-        out_x = (rx < 0, rx > ww - 2)
-        out_y = (ry < 0, ry > wh - 2)
-        np.clip(rx, 0, ww - 2, out=rx)
-        np.clip(ry, 0, wh - 2, out=ry)
+        rx = fold["iox"][:, None, :] + ax.astype(np.int64)[None, :, None]    # (D, Q, N)
+        ry = fold["ioy"][:, None, :] + ay.astype(np.int64)[None, :, None]
+        # samples beyond the edges (rare: tested on the extremes first)
+        fix = []           # (mask, taps read, taps written), in the order x<0, x>, y<0, y>
+        for r, top, (lo, hi) in ((rx, ww - 2, ((0, 2), (1, 3))), (ry, wh - 2, ((0, 1), (2, 3)))):
+            below, above = int(r.min()) < 0, int(r.max()) > top
+            if below:
+                fix.append((r < 0, lo, hi))
+            if above:
+                fix.append((r > top, hi, lo))
+            if below or above:
+                np.clip(r, 0, top, out=r)
         ry *= ww
         ry += rx
         ry += self.base
-        t4 = np.take(self.win.qc, ry).view(np.float32).reshape(q, nd, n, 4)
-        for mask, src, dst in ((out_x[0], (0, 2), (1, 3)), (out_x[1], (1, 3), (0, 2)),
-                               (out_y[0], (0, 1), (2, 3)), (out_y[1], (2, 3), (0, 1))):
-            if mask.any():
-                for a, b in zip(src, dst):
-                    t4[..., b][mask] = t4[..., a][mask]
-        x = np.matmul(t4.reshape(q, nd, 4 * n).transpose(1, 0, 2), fold["wmat"])  # (D, Q, 2F)
+        t4 = np.take(self.win.qc, ry).view(np.float32).reshape(nd, q, n, 4)
+        for mask, src, dst in fix:
+            for a, b in zip(src, dst):
+                t4[..., b][mask] = t4[..., a][mask]
+        x = np.matmul(t4.reshape(nd, q, 4 * n), fold["wmat"])                # (D, Q, 2F)
         return x.transpose(1, 0, 2).reshape(q * nd, -1)
 
     def _signal_generic(self, wx, wy) -> np.ndarray:

@@ -416,12 +416,10 @@ class SampleWindow:
         taps = taps.view(np.float32).reshape(nd, na, 4 * n)
         tb = tic()
         xd = np.matmul(taps, tm.wmat, out=ws.get("xd", (nd, na, 2 * nb)))   # (D, A, 2F)
-        xt = ws.get("xt", (2 * nb, na, nd))          # bins x operators, k = a * D + d
-        np.copyto(xt, xd.transpose(2, 1, 0))
-        xt = xt.reshape(2 * nb, -1)
-        a2t = np.multiply(xt[:nb], xt[:nb], out=ws.get("a2t", (nb, nd * na)))
-        im2 = np.multiply(xt[nb:], xt[nb:], out=ws.get("im2", (nb, nd * na)))
-        a2t += im2
+        np.multiply(xd, xd, out=xd)                  # re^2 | im^2
+        e = np.add(xd[..., :nb], xd[..., nb:], out=ws.get("e", (nd, na, nb)))
+        a2t = ws.get("a2t", (nb, nd * na))           # bins x operators, k = a * D + d
+        np.copyto(a2t.reshape(nb, na, nd), e.transpose(2, 1, 0))
         ampt = np.sqrt(a2t, out=ws.get("ampt", a2t.shape))
         return {"ampt": ampt, "a2t": a2t, "valid": valid, "gather": tb - ta,
                 "fft": tic() - tb}
