@@ -105,3 +105,34 @@ def test_float_frames_with_nan_do_not_break_the_hold():
     img[0, :10] = np.nan
     out = hold.step(img, 0.3, [])
     assert out is not None and np.isfinite(out.cx) and np.isfinite(out.cy)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_corners_on_the_crop_equal_those_on_the_whole_frame(threads):
+    """box_corners searches a crop (row 0 down, columns from a multiple of CORNER_ALIGN)
+    that must give exactly cv2.goodFeaturesToTrack's points on the whole masked frame: on
+    a platform where OpenCV's eigenvalues depend on the crop differently, this fails."""
+    import cv2
+
+    from diver_follow.detector.hold import _CORNERS, box_corners
+
+    rng = np.random.default_rng(7)
+    old = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        for it in range(300):
+            w, h = ((320, 240), (213, 160), (320, 180))[it % 3] if it % 4 else \
+                (int(rng.integers(24, 321)), int(rng.integers(24, 241)))
+            img = _texture(100 + it, w, h) if it % 5 else rng.uniform(0, 255, (h, w))
+            img = np.clip(img, 0, 255).astype(np.uint8)
+            x0, y0 = int(rng.integers(0, w - 4)), int(rng.integers(0, h - 4))
+            x1, y1 = int(rng.integers(x0 + 4, w + 1)), int(rng.integers(y0 + 4, h + 1))
+            mask = np.zeros_like(img)
+            mask[y0:y1, x0:x1] = 255
+            want = cv2.goodFeaturesToTrack(img, mask=mask, **_CORNERS)
+            got = box_corners(img, x0, x1, y0, y1)
+            assert (want is None) == (got is None), (it, w, h, x0, x1, y0, y1)
+            if want is not None:
+                assert np.array_equal(want, got), (it, w, h, x0, x1, y0, y1)
+    finally:
+        cv2.setNumThreads(old)

@@ -28,6 +28,31 @@ MIN_POINTS = 6
 MAX_FB_ERROR = 1.0
 _LK = dict(winSize=(15, 15), maxLevel=3,
            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+_CORNERS = dict(maxCorners=60, qualityLevel=0.01, minDistance=3)
+#: the corner search runs on a crop of the frame that gives the same eigenvalues inside the
+#: box as the whole frame: OpenCV's cornerMinEigenVal sums columns running down from the
+#: first row and works along rows in SIMD blocks counted from the first column, so the crop
+#: starts at row 0 and at a column that is a multiple of this (covers SIMD up to 512 bit),
+CORNER_ALIGN = 64
+#: and reaches this far right of and below the box (the right end's scalar tail, the
+#: bottom border rows). test_hold checks crop == whole frame on random boxes and sizes.
+CORNER_PAD_RIGHT, CORNER_PAD_BOTTOM = 64, 8
+
+
+def box_corners(img: np.ndarray, x0: int, x1: int, y0: int, y1: int) -> np.ndarray | None:
+    """``cv2.goodFeaturesToTrack`` (``_CORNERS``) of 8-bit ``img`` masked to the box
+    [x0, x1) x [y0, y1), the same points as on the whole frame, found on a crop
+    (``CORNER_ALIGN``): (P, 1, 2) float32 in ``img`` px, or None."""
+    hh, ww = img.shape[:2]
+    cx0 = max(0, x0 - 4) // CORNER_ALIGN * CORNER_ALIGN
+    cx1, cy1 = min(ww, x1 + CORNER_PAD_RIGHT), min(hh, y1 + CORNER_PAD_BOTTOM)
+    sub = img[:cy1, cx0:cx1]
+    mask = np.zeros(sub.shape[:2], np.uint8)
+    mask[y0:y1, x0 - cx0:x1 - cx0] = 255
+    p = cv2.goodFeaturesToTrack(sub, mask=mask, **_CORNERS)
+    if p is not None and cx0:
+        p[..., 0] += np.float32(cx0)
+    return p
 
 
 @dataclass(frozen=True)
@@ -102,10 +127,7 @@ class KickHold:
         y1 = int(min(hh, (st.cy + st.h / 2) * k))
         if x1 - x0 < 4 or y1 - y0 < 4:
             return None
-        mask = np.zeros_like(prev)
-        mask[y0:y1, x0:x1] = 255
-        p0 = cv2.goodFeaturesToTrack(prev, maxCorners=60, qualityLevel=0.01, minDistance=3,
-                                     mask=mask)
+        p0 = box_corners(prev, x0, x1, y0, y1)
         if p0 is None or len(p0) < MIN_POINTS:
             return None
         p1, s1, _ = cv2.calcOpticalFlowPyrLK(prev, small, p0, None, **_LK)
