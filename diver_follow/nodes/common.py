@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import signal
 import sys
 import threading
@@ -255,12 +256,57 @@ class StopSignals:
             self._executor = None
 
 
+class LocalInput:
+    """A node's input fed by another node of the same process instead of through DDS (the
+    follower): ``deliver(msg, on_executor)`` runs ``handler(msg)`` at once when the caller
+    is on the executor's thread, else queues the message (at most ``depth``, the oldest
+    dropped and counted) and wakes the executor with a guard condition, so the handler
+    always runs on the executor's thread, in order. An exception in the handler is logged
+    on the receiving node and never reaches the sender."""
+
+    def __init__(self, node, handler: Callable, depth: int = 5):
+        self.node, self.handler = node, handler
+        self._queue: collections.deque = collections.deque(maxlen=depth)
+        self._lock = threading.Lock()
+        self._gc = node.create_guard_condition(self._drain)
+        self.delivered = 0
+        self.dropped = 0
+
+    def deliver(self, msg, on_executor: bool) -> None:
+        if on_executor:
+            self._run(msg)
+            return
+        with self._lock:
+            if len(self._queue) == self._queue.maxlen:
+                self.dropped += 1
+            self._queue.append(msg)
+        self._gc.trigger()
+
+    def _drain(self) -> None:
+        while True:
+            with self._lock:
+                if not self._queue:
+                    return
+                msg = self._queue.popleft()
+            self._run(msg)
+
+    def _run(self, msg) -> None:
+        self.delivered += 1
+        try:
+            self.handler(msg)
+        except Exception as exc:  # the receiver's failure, logged there; never the sender's
+            if self.node.context.ok():
+                self.node.get_logger().error(f"in-process input skipped: unexpected error "
+                                             f"{exc!r}", throttle_duration_sec=2.0)
+
+
 def run_node(factory: Callable, args=None) -> int:
     """One node in its own process: ``run_nodes([factory], args)``."""
     return run_nodes([factory], args)
 
 
-def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None) -> int:
+def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None,
+              link: Callable | None = None) -> int:
     """The node process's main(): init, spin, an ordered clean stop on SIGINT/SIGTERM.
 
     Every node the ``factories`` build spins on one ``make_executor()`` in this process,
@@ -268,7 +314,8 @@ def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None
     each has a process of its own); ``ready`` is logged once all of them are up. A
     parameter error at start-up (e.g. a wrong-typed YAML value) or an unknown
     ``DIVER_FOLLOW_EXECUTOR`` is printed as one clear line, and the process exits with
-    status 2 instead of a traceback.
+    status 2 instead of a traceback. ``link(nodes)``, when given, runs once all of them
+    exist, before the spin (the follower's in-process inputs).
 
     SIGINT/SIGTERM stay blocked in every thread (``hold_stop_signals``; the launchers in
     ``scripts/`` block them from their first line, before the imports, and every thread
@@ -305,6 +352,8 @@ def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None
                 break
             nodes.append(factory())
             executor.add_node(nodes[-1])
+        if link is not None and not stop.is_set():
+            link(nodes)
         if ready and not stop.is_set():
             nodes[-1].get_logger().info(ready)
         spin_until_shutdown(executor, stop.event)

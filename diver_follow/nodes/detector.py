@@ -168,6 +168,8 @@ class DetectorNode(Node):
         else:
             self.sub = self.create_subscription(Image, "image", self._on_frame, CAMERA_QOS)
         self.pub = self.create_publisher(PointCloud2, "diver/spectra", STREAM_QOS)
+        # (msg, on_executor) callables fed every published spectra message (in-process)
+        self.local_sinks: list = []
         self.debug_pub = self.create_publisher(Image, "diver/debug_image", CAMERA_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
@@ -343,6 +345,8 @@ class DetectorNode(Node):
         self._say_status(result.status)
         out = wire.encode_spectra(result, msg.header)
         self.pub.publish(out)
+        for sink in self.local_sinks:       # the follower's tracker, without DDS
+            sink(out, threading.current_thread() is not self._worker)
         self.frames_done += 1
         self.proc_ms.append((time.perf_counter() - t0) * 1e3)
         self.core_ms.append(core_ms)

@@ -37,8 +37,8 @@ from diver_follow import wire
 from diver_follow.config_tables import SERVO_NODE_PARAMS, ServoNodeConfig
 from diver_follow.control import SERVO_PARAMS, Estimate, ServoConfig, ServoLoop
 from diver_follow.loglimit import LogLimiter
-from diver_follow.nodes.common import (COMMAND_QOS, STREAM_QOS, diagnostic, header_at,
-                                       log_emitter, now_sec, run_node)
+from diver_follow.nodes.common import (COMMAND_QOS, STREAM_QOS, LocalInput, diagnostic,
+                                       header_at, log_emitter, now_sec, run_node)
 from diver_follow.params import ParamBinding, warn_unknown_parameters
 
 
@@ -51,6 +51,7 @@ class ServoNode(Node):
         self.loop = ServoLoop(self.core_params.config)
         self.ctl = self.loop.ctl
         self.log = LogLimiter(log_emitter(self))
+        self.local_input = None
         self.sub = self.create_subscription(DiagnosticArray, "diver/track", self._on_track,
                                             STREAM_QOS)
         self.pub = self.create_publisher(WrenchStamped, "cmd_thrust", COMMAND_QOS)
@@ -70,6 +71,15 @@ class ServoNode(Node):
     @property
     def estimate(self):
         return self.loop.estimate
+
+    def take_track_from(self, tracker) -> None:
+        """Take the track straight from ``tracker``, a node of this process, instead of
+        subscribing to it (the follower; see ``TrackerNode.take_spectra_from``). The stale
+        track watchdog is the same timer either way."""
+        self.destroy_subscription(self.sub)
+        self.sub = None
+        self.local_input = LocalInput(self, self._on_track)
+        tracker.local_sinks.append(self.local_input.deliver)
 
     def _on_core(self, cfg, changed):
         self.loop.set_config(cfg)  # ValueError -> the change is rejected with the reason

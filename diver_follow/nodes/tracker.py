@@ -34,8 +34,8 @@ from sensor_msgs.msg import PointCloud2
 from diver_follow import wire
 from diver_follow.config_tables import TRACKER_NODE_PARAMS, TrackerNodeConfig
 from diver_follow.loglimit import LogLimiter
-from diver_follow.nodes.common import (STREAM_QOS, diagnostic, header_at, log_emitter,
-                                       now_sec, replace_timer, run_node)
+from diver_follow.nodes.common import (STREAM_QOS, LocalInput, diagnostic, header_at,
+                                       log_emitter, now_sec, replace_timer, run_node)
 from diver_follow.params import ParamBinding, warn_unknown_parameters
 from diver_follow.pipeline import candidates_from_spectra, range_proxy_near
 from diver_follow.stamps import StampClock
@@ -60,6 +60,8 @@ class TrackerNode(Node):
         self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, "diver/pose",
                                               STREAM_QOS)
         self.track_pub = self.create_publisher(DiagnosticArray, "diver/track", STREAM_QOS)
+        self.local_sinks: list = []   # (msg, on_executor) callables fed every track message
+        self.local_input = None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._frame_id = self.node_params.config.frame_id
         self._image_size = (math.nan, math.nan)
@@ -75,6 +77,16 @@ class TrackerNode(Node):
         self.last_state = None
         self.get_logger().info(f"tracker ready: {self.sub.topic_name} -> "
                                f"{self.pos_pub.topic_name}, {self.track_pub.topic_name}")
+
+    def take_spectra_from(self, detector) -> None:
+        """Take the spectra straight from ``detector``, a node of this process, instead of
+        subscribing to them (the follower): no DDS hop and no executor wake-up between the
+        two. The spectra topic is still published for others; spectra other processes
+        publish there are then not used."""
+        self.destroy_subscription(self.sub)
+        self.sub = None
+        self.local_input = LocalInput(self, self._on_spectra)
+        detector.local_sinks.append(self.local_input.deliver)
 
     def _on_node_params(self, cfg, changed):
         if "publish_rate" in changed:
@@ -147,7 +159,10 @@ class TrackerNode(Node):
             "image_w": self._image_size[0], "image_h": self._image_size[1],
             "range_proxy": self._range_proxy,
         }
-        self.track_pub.publish(wire.encode_track(values, state, header))
+        track = wire.encode_track(values, state, header)
+        self.track_pub.publish(track)
+        for sink in self.local_sinks:       # the follower's servo, without DDS
+            sink(track, True)              # (the tracker runs on the executor's thread)
         if est.state != "searching" and math.isfinite(est.x) and math.isfinite(est.y):
             p = PointStamped()
             p.header = header
