@@ -67,8 +67,15 @@ def dft_matrix(m: int, dt: float, decay_s: float) -> tuple[np.ndarray, np.ndarra
     return c.T @ dft, k / (m * dt)
 
 
+#: a grid time this close to a frame, as a fraction of the interval between the frames
+#: around it, takes that frame alone (a camera's stamps jitter by a few ms: interpolating
+#: would make every grid point read two frames, twice the frames a window gathers)
+SNAP_FRACTION = 0.25
+
+
 def interp_matrix(t_frames: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
-    """(M x N) linear interpolation from samples at ``t_frames`` onto ``t_grid`` (s)."""
+    """(M x N) linear interpolation from samples at ``t_frames`` onto ``t_grid`` (s); a grid
+    time within ``SNAP_FRACTION`` of the interval from a frame takes that frame alone."""
     n = len(t_frames)
     m = len(t_grid)
     r = np.zeros((m, n))
@@ -78,7 +85,7 @@ def interp_matrix(t_frames: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
     i = np.clip(np.searchsorted(t_frames, t_grid, side="right") - 1, 0, n - 2)
     span = t_frames[i + 1] - t_frames[i]
     a = np.clip((t_grid - t_frames[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
-    a = np.where(a < 1e-6, 0.0, np.where(a > 1 - 1e-6, 1.0, a))   # grid on a frame: 1 tap
+    a = np.where(a < SNAP_FRACTION, 0.0, np.where(a > 1 - SNAP_FRACTION, 1.0, a))
     rows = np.arange(m)
     r[rows, i] = 1.0 - a
     r[rows, i + 1] += a
