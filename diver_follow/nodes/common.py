@@ -300,6 +300,18 @@ class LocalInput:
                                              f"{exc!r}", throttle_duration_sec=2.0)
 
 
+def take_directly(receiver, handler: Callable, sender) -> LocalInput:
+    """Replace ``receiver``'s subscription (``receiver.sub``) by direct calls of
+    ``handler`` with every message ``sender`` publishes (``sender.local_sinks``), through a
+    ``LocalInput`` of ``receiver``, which is returned. Messages other processes publish on
+    that topic no longer reach ``receiver``."""
+    receiver.destroy_subscription(receiver.sub)
+    receiver.sub = None
+    inp = LocalInput(receiver, handler)
+    sender.local_sinks.append(inp.deliver)
+    return inp
+
+
 def run_node(factory: Callable, args=None) -> int:
     """One node in its own process: ``run_nodes([factory], args)``."""
     return run_nodes([factory], args)

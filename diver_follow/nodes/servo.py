@@ -37,8 +37,8 @@ from diver_follow import wire
 from diver_follow.config_tables import SERVO_NODE_PARAMS, ServoNodeConfig
 from diver_follow.control import SERVO_PARAMS, Estimate, ServoConfig, ServoLoop
 from diver_follow.loglimit import LogLimiter
-from diver_follow.nodes.common import (COMMAND_QOS, STREAM_QOS, LocalInput, diagnostic,
-                                       header_at, log_emitter, now_sec, run_node)
+from diver_follow.nodes.common import (COMMAND_QOS, STREAM_QOS, diagnostic, header_at,
+                                       log_emitter, now_sec, run_node, take_directly)
 from diver_follow.params import ParamBinding, warn_unknown_parameters
 
 
@@ -76,10 +76,7 @@ class ServoNode(Node):
         """Take the track straight from ``tracker``, a node of this process, instead of
         subscribing to it (the follower; see ``TrackerNode.take_spectra_from``). The stale
         track watchdog is the same timer either way."""
-        self.destroy_subscription(self.sub)
-        self.sub = None
-        self.local_input = LocalInput(self, self._on_track)
-        tracker.local_sinks.append(self.local_input.deliver)
+        self.local_input = take_directly(self, self._on_track, tracker)
 
     def _on_core(self, cfg, changed):
         self.loop.set_config(cfg)  # ValueError -> the change is rejected with the reason

@@ -34,8 +34,8 @@ from sensor_msgs.msg import PointCloud2
 from diver_follow import wire
 from diver_follow.config_tables import TRACKER_NODE_PARAMS, TrackerNodeConfig
 from diver_follow.loglimit import LogLimiter
-from diver_follow.nodes.common import (STREAM_QOS, LocalInput, diagnostic, header_at,
-                                       log_emitter, now_sec, replace_timer, run_node)
+from diver_follow.nodes.common import (STREAM_QOS, diagnostic, header_at, log_emitter,
+                                       now_sec, replace_timer, run_node, take_directly)
 from diver_follow.params import ParamBinding, warn_unknown_parameters
 from diver_follow.pipeline import candidates_from_spectra, range_proxy_near
 from diver_follow.stamps import StampClock
@@ -83,10 +83,7 @@ class TrackerNode(Node):
         subscribing to them (the follower): no DDS hop and no executor wake-up between the
         two. The spectra topic is still published for others; spectra other processes
         publish there are then not used."""
-        self.destroy_subscription(self.sub)
-        self.sub = None
-        self.local_input = LocalInput(self, self._on_spectra)
-        detector.local_sinks.append(self.local_input.deliver)
+        self.local_input = take_directly(self, self._on_spectra, detector)
 
     def _on_node_params(self, cfg, changed):
         if "publish_rate" in changed:
