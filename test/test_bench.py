@@ -82,3 +82,27 @@ def test_latency_stats_split_adds_up():
     assert st == {"detector": 7.0, "tracker": 2.0, "servo": 2.0, "delivery": 1.0,
                   "callback": 2.0}
     assert sum(st.values()) == r["topics"]["/cmd_thrust"]["median_ms"]
+
+
+def test_latency_camera_stream_is_rendered_at_the_publish_rate_and_never_jumps(monkeypatch):
+    import numpy as np
+
+    asked = {}
+
+    def fake_render(size, n, scene="pool_across", fps=10.0):
+        asked.update(size=tuple(size), n=n, fps=fps)
+        return [np.full((6, 8, 3), i, np.uint8) for i in range(n)]
+
+    class Img:
+        class header:  # noqa: N801 (the shape of std_msgs/Header)
+            frame_id = ""
+
+    monkeypatch.setattr(latency, "render_frames", fake_render)
+    msgs = latency._camera_messages(Img, 5.0)
+    assert asked == {"size": (768, 576), "n": int(latency.LOOP_S * 5), "fps": 5.0}
+    index = [m.data[0] for m in msgs]
+    n = asked["n"]
+    assert index[:n] == list(range(n)) and len(msgs) == 2 * n - 2
+    loop = index + index[:1]                     # played in a loop: no step over one frame
+    assert max(abs(a - b) for a, b in zip(loop, loop[1:])) == 1
+    assert {(m.height, m.width, m.step, m.encoding) for m in msgs} == {(6, 8, 24, "bgr8")}

@@ -62,8 +62,9 @@ class _Msg:
         self.data = img.tobytes()
 
 
-def render_frames(size, n: int, scene: str = "pool_across"):
-    return [f.image for f in render_scene(scene, seed=0, fps=10.0, duration=n / 10.0,
+def render_frames(size, n: int, scene: str = "pool_across", fps: float = 10.0):
+    """``n`` generated frames of ``scene`` rendered at ``fps`` (seed 0)."""
+    return [f.image for f in render_scene(scene, seed=0, fps=fps, duration=n / fps,
                                           size=tuple(size))]
 
 
@@ -403,8 +404,8 @@ def print_core(c: dict) -> None:
     rows = [[p["vary"], p["value"], p["operators"]] + [p["stages_ms"][k] for k in STAGES[2:]]
             + [p["core_wall_ms"], p["core_ms"], p["core_fps"]] for p in c["scaling"]]
     table(f"3. scaling at {c['scaling_size']} (one thread, ms/frame; stages wall, core wall "
-           "and CPU)", ["vary", "value", "K", "reduce", "gather", "fft", "score", "core wall",
-                        "core cpu", "core f/s"], rows)
+           "and CPU)", ["vary", "value", "K", *STAGES[2:], "core wall", "core cpu",
+                        "core f/s"], rows)
     ts = c["tracker_servo"]
     say(f"\n   isolated: DiverTracker.step ({ts['candidates']} candidates, "
          f"{ts['final_state']}) mean {ts['tracker']['mean_ms']:.3f} ms, p99 "

@@ -66,7 +66,6 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
     topics = {"/diver/spectra": "sensor_msgs.msg.PointCloud2",
               "/diver/track": "diagnostic_msgs.msg.DiagnosticArray",
               "/cmd_thrust": "geometry_msgs.msg.WrenchStamped"}
-    imgs = render_frames((768, 576), 40)
     log_dir = out_dir("bench", out)
     say(f"   node logs: {log_dir}/")
     ctx = rclpy.Context()
@@ -104,14 +103,6 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             mod, cls = ty.rsplit(".", 1)
             node.create_subscription(getattr(importlib.import_module(mod), cls), t, hook(t),
                                      sub_qos, raw=True)
-        msgs = []
-        for frame in imgs:
-            m = Image()
-            m.height, m.width = frame.shape[:2]
-            m.encoding, m.is_bigendian, m.step = "bgr8", 0, frame.shape[1] * 3
-            m.data = frame.tobytes()
-            m.header.frame_id = "camera"
-            msgs.append(m)
         procs = start_nodes(env, log_dir, sim_time=False, names=SHAPES[shape],
                             extra={"servo": ["-p", "enabled_at_start:=true"],
                                    "follower": ["-p", "servo:enabled_at_start:=true"]})
@@ -139,6 +130,7 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             sent: dict[int, int] = {}
             period = 1.0 / rate
             n = int(round(seconds * rate))
+            msgs = _camera_messages(Image, rate)
             cpu0 = {name: _cpu_s(p.pid) for name, (p, _) in procs.items()}
             t_next = time.perf_counter()
             for i in range(n):
@@ -180,6 +172,26 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
                 pass
     _print_latency(out, one_thread_nodes)
     return out
+
+
+#: the camera stream of the latency runs: this many seconds of a generated scene at the
+#: publish rate, played forward then backward (the diver never jumps at the loop)
+LOOP_S = 4.0
+
+
+def _camera_messages(image_cls, rate: float) -> list:
+    """sensor_msgs/Image messages of ``LOOP_S`` s of pool_across rendered at ``rate`` fps
+    (the kick at its true frequency at every rate), as a forward-backward loop."""
+    frames = render_frames((768, 576), max(2, int(round(LOOP_S * rate))), fps=rate)
+    msgs = []
+    for frame in frames:
+        m = image_cls()
+        m.height, m.width = frame.shape[:2]
+        m.encoding, m.is_bigendian, m.step = "bgr8", 0, frame.shape[1] * 3
+        m.data = frame.tobytes()
+        m.header.frame_id = "camera"
+        msgs.append(m)
+    return msgs + msgs[-2:0:-1]
 
 
 def _float(v) -> float | None:
