@@ -136,3 +136,34 @@ def test_corners_on_the_crop_equal_those_on_the_whole_frame(threads):
                 assert np.array_equal(want, got), (it, w, h, x0, x1, y0, y1)
     finally:
         cv2.setNumThreads(old)
+
+
+def test_the_hold_follows_in_source_px_on_the_reducers_half_size_image():
+    """A 640x480 source: the detector hands the hold its 320x240 pyramid level and the
+    scale 0.5; the held centre is reported in source px."""
+    import cv2
+
+    from diver_follow.detector.reduce import Reducer
+
+    red = Reducer((2 * W, 2 * H), (192, 144))
+    assert red.hold_scale == (0.5, 0.5)
+    hold = KickHold(max_s=8.0, confirm=3)
+
+    def big(px, py):
+        return cv2.resize(_frame(px, py), (2 * W, 2 * H), interpolation=cv2.INTER_NEAREST)
+
+    def kick(px, py):
+        return [(2 * px + 60.0, 2 * py + 60.0, 120.0, 120.0, 9.0)]
+
+    for i in range(3):
+        _, small, scale = red.reduce(big(80, 90))
+        hold.step(small, 0.1 * i, kick(80, 90), scale, (2 * W, 2 * H))
+    assert hold.active
+    px, py = 80.0, 90.0
+    for i in range(15):
+        px, py = px + 2.0, py + 1.0
+        _, small, scale = red.reduce(big(px, py))
+        out = hold.step(small, 0.3 + 0.1 * i, [], scale, (2 * W, 2 * H))
+        assert out is not None
+    assert out.cx == pytest.approx(2 * px + 60.0, abs=5.0)
+    assert out.cy == pytest.approx(2 * py + 60.0, abs=5.0)

@@ -1,11 +1,12 @@
 """``DirectionalDetector``: one grey frame in, one ``SpectraResult`` out, per frame.
 
-The facade runs the stages in order: reduce the frame and measure the camera's shift
-(``egomotion``), store it in the ``SampleWindow``, take every operator's spectrum, measure
-it (``bands``), run the configured mode (``KickMapMode`` or ``PaperMode``; both take a
-``FrameSpectra`` and return ``Detections``), apply the hold stage (map mode), and turn the
-detections into a result in source pixels. It owns the stages' lifetimes: a change of
-geometry, window or mode builds them afresh.
+The facade runs the stages in order: reduce the frame (``reduce``) and measure the
+camera's shift (``egomotion``), store it in the ``SampleWindow``, take every operator's
+spectrum, measure it (``bands``), run the configured mode (``KickMapMode`` or
+``PaperMode``; both take a ``FrameSpectra`` and return ``Detections``), apply the hold stage
+(map mode, on the ``Reducer``'s hold image), and turn the detections into a result in
+source pixels. It owns the stages' lifetimes: a change of geometry, window or mode builds
+them afresh.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from diver_follow.detector.hold import HoldStage
 from diver_follow.detector.kickmap import KickMapMode
 from diver_follow.detector.operators import Direction, build_geometry, direction_set
 from diver_follow.detector.paper import PaperMode
+from diver_follow.detector.reduce import Reducer
 from diver_follow.detector.reference import Reference, ReferenceBins, as_reference
 from diver_follow.detector.result import FrameSpectra, SpectraResult
 from diver_follow.detector.window import SampleWindow, Scratch
@@ -166,11 +168,10 @@ class DirectionalDetector:
             raise ValueError(f"stamp must be finite, got {stamp!r}")
         if not self._accept(img, stamp):
             return None
-        cfg, g = self.cfg, self._geo
+        cfg = self.cfg
         t1 = tic()
-        red = cv2.resize(img, g.work_size, interpolation=cv2.INTER_AREA)
-        if red.dtype != np.float32:
-            red = red.astype(np.float32)
+        holding = self._hold is not None and cfg.hold_max_s > 0
+        red, small, hold_scale = self._reducer.reduce(img, hold=holding)
         if cfg.ego_motion:             # on the half-size reduced image (shift x2)
             self._egom.min_response = cfg.ego_min_response
             d = self._egom.update(cv2.pyrDown(red), self._ego_exclude)
@@ -181,10 +182,14 @@ class DirectionalDetector:
         self._last_stamp = stamp
         t2 = tic()
         res, det, stages = self._analyse(stamp, frac, frame_dt, tic)
-        if res is not None and self._hold is not None and cfg.hold_max_s > 0:
-            self._hold.apply(img, res, det.cues.get("map"), cfg.hold_max_s, cfg.hold_confirm)
+        t3 = tic()
+        if res is not None and holding:
+            self._hold.apply(small, hold_scale, res, det.cues.get("map"), cfg.hold_max_s,
+                             cfg.hold_confirm)
         self._ego_exclude = self._exclusions(res, img.shape)
-        self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **stages, "total": tic() - t0}
+        t4 = tic()
+        self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **stages, "hold": t4 - t3,
+                       "total": t4 - t0}
         return res
 
     def _accept(self, img: np.ndarray, stamp: float) -> bool:
@@ -193,6 +198,7 @@ class DirectionalDetector:
         h, w = img.shape
         if self._geo is None or self._geo.src_size != (w, h):
             self._geo = build_geometry(self.cfg, w, h)
+            self._reducer = Reducer(self._geo.src_size, self._geo.work_size)
             self.reset()
         elif self._last_stamp is not None:
             if stamp < self._last_stamp:          # bag loop / clock jump back

@@ -20,14 +20,17 @@ import numpy as np
 
 from diver_follow.detector.config import STATUS_NO_CANDIDATE, STATUS_OK
 
-#: the hold tracks on the luminance reduced to at most this width (px)
-HOLD_WIDTH = 320
 #: fewest flow points that must agree for a frame's step
 MIN_POINTS = 6
-#: largest forward-backward error of a voting point, in hold px
+#: the flow's window and error limit below are set for a hold image this wide (px); on a
+#: wider one (the ``Reducer``'s level, up to 480 px) both grow with its width, so that they
+#: cover the same part of the scene
+FLOW_WIDTH = 320
+#: largest forward-backward error of a voting point, in hold px at ``FLOW_WIDTH``
 MAX_FB_ERROR = 1.0
-_LK = dict(winSize=(15, 15), maxLevel=3,
-           criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+#: half the Lucas-Kanade window, in hold px at ``FLOW_WIDTH``
+LK_HALF_WINDOW = 7
+_LK = dict(maxLevel=3, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
 _CORNERS = dict(maxCorners=60, qualityLevel=0.01, minDistance=3)
 #: the corner search runs on a crop of the frame that gives the same eigenvalues inside the
 #: box as the whole frame: OpenCV's cornerMinEigenVal sums columns running down from the
@@ -70,10 +73,10 @@ class HoldState:
 class KickHold:
     """Follows the region of a confirmed kick detection between kicks.
 
-    ``step(luminance, stamp, kicks)`` takes the frame (HxW, any dtype OpenCV converts to
-    8-bit), its stamp (s) and this frame's kick detections as ``(x, y, w, h, score)`` in
-    source px (best first); it returns the held ``HoldState`` when a hold is active and
-    none of the frame's kicks lies inside it, else None.
+    ``step(small, stamp, kicks, scale)`` takes the frame reduced by ``scale`` (the
+    detector's ``Reducer`` hold level), its stamp (s) and this frame's kick detections as
+    ``(x, y, w, h, score)`` in source px (best first); it returns the held ``HoldState``
+    when a hold is active and none of the frame's kicks lies inside it, else None.
     """
 
     def __init__(self, max_s: float = 8.0, confirm: int = 3, confirm_s: float = 1.0,
@@ -86,7 +89,7 @@ class KickHold:
 
     def reset(self) -> None:
         self._prev: np.ndarray | None = None
-        self._scale = 1.0
+        self._scale = (1.0, 1.0)
         self.state: HoldState | None = None
         self._seeds: list[tuple[float, float, float, float]] = []   # (stamp, x, y, diag)
 
@@ -94,16 +97,11 @@ class KickHold:
     def active(self) -> bool:
         return self.state is not None
 
-    def _small(self, luminance: np.ndarray) -> np.ndarray:
-        img = np.asarray(luminance)
+    @staticmethod
+    def _as_u8(img: np.ndarray) -> np.ndarray:
+        img = np.asarray(img)
         if img.dtype != np.uint8:
             img = np.clip(np.nan_to_num(img.astype(np.float32)), 0, 255).astype(np.uint8)
-        h, w = img.shape[:2]
-        self._scale = min(1.0, HOLD_WIDTH / float(w))
-        if self._scale < 1.0:
-            img = cv2.resize(img, (max(8, int(round(w * self._scale))),
-                                   max(8, int(round(h * self._scale)))),
-                             interpolation=cv2.INTER_AREA)
         return img
 
     def _confirmed(self, stamp: float, x: float, y: float, diag: float) -> bool:
@@ -117,39 +115,49 @@ class KickHold:
 
     def _flow(self, small: np.ndarray) -> tuple[float, float] | None:
         """Median displacement (source px) of the held box from the previous frame."""
-        st, prev, k = self.state, self._prev, self._scale
+        st, prev, (kx, ky) = self.state, self._prev, self._scale
         if prev is None or prev.shape != small.shape:
             return None
         hh, ww = prev.shape
-        x0 = int(max(0, (st.cx - st.w / 2) * k))
-        x1 = int(min(ww, (st.cx + st.w / 2) * k))
-        y0 = int(max(0, (st.cy - st.h / 2) * k))
-        y1 = int(min(hh, (st.cy + st.h / 2) * k))
+        x0 = int(max(0, (st.cx - st.w / 2) * kx))
+        x1 = int(min(ww, (st.cx + st.w / 2) * kx))
+        y0 = int(max(0, (st.cy - st.h / 2) * ky))
+        y1 = int(min(hh, (st.cy + st.h / 2) * ky))
         if x1 - x0 < 4 or y1 - y0 < 4:
             return None
         p0 = box_corners(prev, x0, x1, y0, y1)
         if p0 is None or len(p0) < MIN_POINTS:
             return None
-        p1, s1, _ = cv2.calcOpticalFlowPyrLK(prev, small, p0, None, **_LK)
-        pb, s2, _ = cv2.calcOpticalFlowPyrLK(small, prev, p1, None, **_LK)
+        r = max(1.0, ww / FLOW_WIDTH)
+        wsz = 2 * int(round(LK_HALF_WINDOW * r)) + 1
+        lk = dict(_LK, winSize=(wsz, wsz))
+        p1, s1, _ = cv2.calcOpticalFlowPyrLK(prev, small, p0, None, **lk)
+        pb, s2, _ = cv2.calcOpticalFlowPyrLK(small, prev, p1, None, **lk)
         fb = np.linalg.norm((pb - p0).reshape(-1, 2), axis=1)
-        ok = (s1.ravel() == 1) & (s2.ravel() == 1) & (fb < MAX_FB_ERROR)
+        ok = (s1.ravel() == 1) & (s2.ravel() == 1) & (fb < MAX_FB_ERROR * r)
         if int(ok.sum()) < MIN_POINTS:
             return None
-        d = np.median((p1 - p0).reshape(-1, 2)[ok], axis=0) / k
+        d = np.median((p1 - p0).reshape(-1, 2)[ok], axis=0) / (kx, ky)
         if not np.all(np.isfinite(d)):
             return None
         return float(d[0]), float(d[1])
 
-    def step(self, luminance: np.ndarray, stamp: float, kicks) -> HoldState | None:
-        # the reduced frame only where a hold needs it: for this frame's flow, and as the
-        # next frame's previous one while a hold is active after this step
-        small = None
-        h, w = luminance.shape[:2]
+    def step(self, small: np.ndarray, stamp: float, kicks, scale=(1.0, 1.0),
+             src_size: tuple[int, int] | None = None) -> HoldState | None:
+        """One frame: ``small`` is the frame reduced by ``scale`` (kx, ky: its px per source
+        px; any dtype, taken as 8-bit), ``src_size`` the source (w, h) (``small``'s size
+        over the scale if None)."""
+        small = self._as_u8(small)
+        kx, ky = (float(v) for v in scale)
+        if src_size is None:
+            src_size = (small.shape[1] / kx, small.shape[0] / ky)
+        w, h = src_size
+        if self._scale != (kx, ky):
+            self._prev = None
+        self._scale = (kx, ky)
         st = self.state
         out = None
         if st is not None:                       # move the hold with the flow
-            small = self._small(luminance)
             d = self._flow(small)
             if d is None or stamp - st.kick_stamp > self.max_s:
                 st = None
@@ -171,8 +179,6 @@ class KickHold:
         elif st is not None:
             out = st
         self.state = st
-        if st is not None and small is None:
-            small = self._small(luminance)
         self._prev = small if st is not None else None
         return out
 
@@ -209,16 +215,17 @@ class HoldStage:
         self.hold = KickHold(max_s, confirm)
         self.direction = 0
 
-    def apply(self, luminance: np.ndarray, res, smap: np.ndarray | None,
+    def apply(self, small: np.ndarray, scale, res, smap: np.ndarray | None,
               max_s: float, confirm: int) -> None:
-        """Step the hold on source frame ``luminance`` and change ``res`` in place (its
-        candidates, the held operator's centre and score, ``status``)."""
+        """Step the hold on the frame reduced by ``scale`` (``small``, hold px per source px)
+        and change ``res`` in place (its candidates, the held operator's centre and score,
+        ``status``)."""
         hold, g = self.hold, self.geo
         hold.max_s, hold.confirm = max_s, confirm
         kicks = [kick_box(res, int(k), smap) for k in res.candidates]
         if len(res.candidates):
             self.direction = int(res.direction[res.candidates[0]])
-        st = hold.step(luminance, res.stamp, kicks)
+        st = hold.step(small, res.stamp, kicks, scale, res.image_size)
         if st is None:
             return
         w, h = res.image_size
