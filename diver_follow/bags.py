@@ -38,7 +38,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 
 from . import image as im
 from .footage.truth import DiverTruth, Frame, FrameTruth
-from .stamps import ns_to_stamp, stamp_to_ns
+from .stamps import ns_to_stamp, stamp_to_sec
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -605,7 +605,7 @@ def iter_images(path: str | Path, topic: Optional[str] = None
             raise BagError(f"camera topic {cam} in {bag.path} has no messages")
         for _, mt, _ts, msg in bag.messages([cam]):
             img, enc = decode_image(msg, mt)
-            yield stamp_to_ns(msg.header.stamp) * 1e-9, img, enc
+            yield stamp_to_sec(msg.header.stamp), img, enc
 
 
 def read_truth(path: str | Path, topic: str = TRUTH_TOPIC) -> list[Frame]:
@@ -619,7 +619,7 @@ def read_truth(path: str | Path, topic: str = TRUTH_TOPIC) -> list[Frame]:
                            "not diagnostic_msgs/msg/DiagnosticArray")
         out = []
         for i, (_, _, _ts, msg) in enumerate(bag.messages([topic])):
-            stamp = stamp_to_ns(msg.header.stamp) * 1e-9
+            stamp = stamp_to_sec(msg.header.stamp)
             out.append(Frame(i, stamp, None, _truth_from_message(msg)))
         return out
 

@@ -83,6 +83,21 @@ def test_header_stamps_equal_bag_times(bag):
         assert n == 40
 
 
+def test_offline_stamps_are_the_nodes_seconds(bag):
+    """iter_images and read_truth turn a header stamp into seconds the way the nodes do
+    (stamps.stamp_to_sec), so a bag gives the same stamps offline and through the nodes
+    (ns * 1e-9 differs from sec + nanosec * 1e-9 in the last bit on many stamps)."""
+    from diver_follow.stamps import stamp_to_ns, stamp_to_sec
+
+    with open_bag(bag) as b:
+        heads = [msg.header.stamp for t, _mt, _ts, msg in b.messages([CAMERA_TOPIC])]
+    want = [stamp_to_sec(h) for h in heads]
+    assert want != [stamp_to_ns(h) * 1e-9 for h in heads]    # the bag tells the two apart
+    got = [t for t, _img, _enc in iter_images(bag)]
+    assert got == want and len(got) == 20
+    assert [f.stamp for f in read_truth(bag)] == want
+
+
 def test_independent_mcap_reader_agrees(bag, frames):
     with _mcap_file(bag).open("rb") as fh:
         reader = make_reader(fh, validate_crcs=True)
