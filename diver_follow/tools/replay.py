@@ -35,7 +35,7 @@ from sensor_msgs.msg import Image
 from diver_follow import image as im
 from diver_follow.bags import BagError, BagRecorder, open_bag
 from diver_follow.nodes.common import header_at
-from diver_follow.stamps import stamp_to_sec
+from diver_follow.stamps import ns_to_stamp, stamp_to_sec
 
 
 def msg_class(msgtype: str):
@@ -129,7 +129,8 @@ class BagPlayer(Node):
     def _publish_clock(self, t_ns: int):
         if self.clock_pub is None:
             return
-        self.clock_pub.publish(Clock(clock=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9)))
+        sec, nanosec = ns_to_stamp(t_ns)
+        self.clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
 
     def play(self) -> PlayStats:
         t_wall0 = time.monotonic()

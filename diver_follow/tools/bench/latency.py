@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from diver_follow.stamps import NS_PER_S, ns_to_stamp
 from diver_follow.tools.nodeprocs import CAMERA, ros_env, start_nodes, stop_nodes, wait_for
 from diver_follow.tools.outputs import out_dir
 
@@ -23,7 +24,7 @@ from .core import render_frames
 def _stamp_of_cdr(data: bytes) -> int:
     """Header stamp (ns) of a serialized message whose first field is std_msgs/Header."""
     sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
-    return sec * 10**9 + nsec
+    return sec * NS_PER_S + nsec
 
 
 SHAPES = {"three": ("detector", "tracker", "servo"), "one": ("follower",)}
@@ -142,7 +143,7 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
                 t_next += period
                 m = msgs[i % len(msgs)]
                 ns = time.time_ns()
-                m.header.stamp.sec, m.header.stamp.nanosec = ns // 10**9, ns % 10**9
+                m.header.stamp.sec, m.header.stamp.nanosec = ns_to_stamp(ns)
                 sent[ns] = ns
                 pub.publish(m)
             cpu1 = {name: _cpu_s(p.pid) for name, (p, _) in procs.items()}
