@@ -89,17 +89,23 @@ def test_latency_camera_stream_is_rendered_at_the_publish_rate_and_never_jumps(m
 
     asked = {}
 
-    def fake_render(size, n, scene="pool_across", fps=10.0):
-        asked.update(size=tuple(size), n=n, fps=fps)
-        return [np.full((6, 8, 3), i, np.uint8) for i in range(n)]
+    class Fr:
+        def __init__(self, i):
+            self.image = np.full((6, 8, 3), i, np.uint8)
+
+    def fake_render(scene, seed, fps, duration, size):
+        n = int(round(duration * fps))
+        asked.update(scene=scene, size=tuple(size), n=n, fps=fps)
+        return (Fr(i) for i in range(n))
 
     class Img:
         class header:  # noqa: N801 (the shape of std_msgs/Header)
             frame_id = ""
 
-    monkeypatch.setattr(latency, "render_frames", fake_render)
+    monkeypatch.setattr(latency, "render_scene", fake_render)
     msgs = latency._camera_messages(Img, 5.0)
-    assert asked == {"size": (768, 576), "n": int(latency.LOOP_S * 5), "fps": 5.0}
+    assert asked == {"scene": "pool_across", "size": (768, 576), "n": int(latency.LOOP_S * 5),
+                     "fps": 5.0}
     index = [m.data[0] for m in msgs]
     n = asked["n"]
     assert index[:n] == list(range(n)) and len(msgs) == 2 * n - 2

@@ -41,8 +41,22 @@ def test_reduce_work_image_is_the_direct_resize_and_hold_the_2x2_mean(dtype):
 
 
 def test_reduce_never_hands_back_the_callers_array():
+    """The hold keeps its image as the next frame's previous one: a caller reusing its
+    buffer must not change it, even when the source is the hold's level."""
     img = np.full((144, 192), 7.0, np.float32)
     work, small, scale = Reducer((192, 144), (192, 144)).reduce(img)
-    assert scale == (1.0, 1.0) and small is img
-    work[0, 0] = 99.0
-    assert img[0, 0] == 7.0
+    assert scale == (1.0, 1.0) and small is not img and np.array_equal(small, img)
+    work[0, 0] = small[0, 1] = 99.0
+    assert img[0, 0] == 7.0 and img[0, 1] == 7.0
+
+
+def test_odd_sizes_halve_exactly_without_the_last_row_and_column():
+    rng = np.random.default_rng(5)
+    img = rng.uniform(0, 255, (1081, 1921)).astype(np.uint8)
+    red = Reducer((1921, 1081), (192, 108))
+    assert red.sizes == [(1921, 1081), (960, 540), (480, 270)]
+    _, small, (kx, ky) = red.reduce(img)
+    mean = img[:1080, :1920].astype(np.float64).reshape(270, 4, 480, 4).mean(axis=(1, 3))
+    assert small.shape == (270, 480)
+    assert np.abs(small - mean).max() <= 1.0    # two 8-bit roundings
+    assert (kx, ky) == (480 / 1921, 270 / 1081)

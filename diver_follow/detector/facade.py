@@ -77,6 +77,7 @@ class DirectionalDetector:
         self._ref_bins = ReferenceBins()
         self._bands = bands.BandCache()
         self._geo = None
+        self._reducer: Reducer | None = None
         self.timing: dict[str, float] = {}
         self.keep_maps = False
         self.reset()
@@ -186,10 +187,10 @@ class DirectionalDetector:
         if res is not None and holding:
             self._hold.apply(small, hold_scale, res, det.cues.get("map"), cfg.hold_max_s,
                              cfg.hold_confirm)
-        self._ego_exclude = self._exclusions(res, img.shape)
         t4 = tic()
+        self._ego_exclude = self._exclusions(res, img.shape)
         self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **stages, "hold": t4 - t3,
-                       "total": t4 - t0}
+                       "total": tic() - t0}
         return res
 
     def _accept(self, img: np.ndarray, stamp: float) -> bool:

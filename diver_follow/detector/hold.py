@@ -30,6 +30,9 @@ FLOW_WIDTH = 320
 MAX_FB_ERROR = 1.0
 #: half the Lucas-Kanade window, in hold px at ``FLOW_WIDTH``
 LK_HALF_WINDOW = 7
+#: the most the window and the limit grow (a level wider than 480 px: a source too flat
+#: to halve)
+MAX_FLOW_SCALE = 1.5
 _LK = dict(maxLevel=3, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
 _CORNERS = dict(maxCorners=60, qualityLevel=0.01, minDistance=3)
 #: the corner search runs on a crop of the frame that gives the same eigenvalues inside the
@@ -128,7 +131,7 @@ class KickHold:
         p0 = box_corners(prev, x0, x1, y0, y1)
         if p0 is None or len(p0) < MIN_POINTS:
             return None
-        r = max(1.0, ww / FLOW_WIDTH)
+        r = min(max(1.0, ww / FLOW_WIDTH), MAX_FLOW_SCALE)
         wsz = 2 * int(round(LK_HALF_WINDOW * r)) + 1
         lk = dict(_LK, winSize=(wsz, wsz))
         p1, s1, _ = cv2.calcOpticalFlowPyrLK(prev, small, p0, None, **lk)

@@ -3,8 +3,9 @@
 The working image is the source resized with ``cv2.INTER_AREA`` to the working size. The
 hold tracks on the first level at most ``HOLD_MAX_WIDTH`` wide of a pyramid of halvings of
 the source, each the mean of 2x2 pixels (``INTER_AREA`` at an exact scale of 2, which
-OpenCV runs on a vectorised path): at 768x576 in, the hold's 384x288 image costs about a
-fortieth of an ``INTER_AREA`` resize to 320 px (measured in docs/detector.md, "reduction").
+OpenCV runs on a vectorised path; an odd last row or column is left out). At 768x576 in,
+the hold's 384x288 image costs about a fortieth of an ``INTER_AREA`` resize to 320 px
+(docs/detector.md, "hold").
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ class Reducer:
     """The reductions of frames of one source size (``src_size``).
 
     ``reduce(img, hold=True)`` returns (working image float32, the hold's image or None,
-    the hold's scale (kx, ky): hold px per source px).
+    the hold's scale (kx, ky): hold px per source px); neither is ``img`` itself.
     """
 
     def __init__(self, src_size: tuple[int, int], work_size: tuple[int, int],
@@ -49,6 +50,8 @@ class Reducer:
         small = None
         if hold:
             small = img
-            for w, h in self.sizes[1:]:
-                small = cv2.resize(small, (w, h), interpolation=cv2.INTER_AREA)
+            for w, h in self.sizes[1:]:       # an odd last row or column is left out
+                small = cv2.resize(small[:2 * h, :2 * w], (w, h), interpolation=cv2.INTER_AREA)
+            if small is img:                  # the hold keeps it as the next frame's previous
+                small = img.copy()
         return work, small, self.hold_scale

@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from diver_follow.footage import render_scene
 from diver_follow.stamps import NS_PER_S, ns_to_stamp
 from diver_follow.tools.nodeprocs import CAMERA, ros_env, start_nodes, stop_nodes, wait_for
 from diver_follow.tools.outputs import out_dir
 
 from .common import one_core_env, say, table
-from .core import render_frames
 
 
 def _stamp_of_cdr(data: bytes) -> int:
@@ -131,6 +131,7 @@ def run_latency(quick: bool = False, rates=(10.0, 30.0), seconds: float | None =
             sent: dict[int, int] = {}
             period = 1.0 / rate
             n = int(round(seconds * rate))
+            msgs = None                     # the previous rate's stream, before the next
             msgs = _camera_messages(Image, rate)
             cpu0 = {name: _cpu_s(p.pid) for name, (p, _) in procs.items()}
             t_next = time.perf_counter()
@@ -182,10 +183,13 @@ LOOP_S = 4.0
 
 def _camera_messages(image_cls, rate: float) -> list:
     """sensor_msgs/Image messages of ``LOOP_S`` s of pool_across rendered at ``rate`` fps
-    (the kick at its true frequency at every rate), as a forward-backward loop."""
-    frames = render_frames((768, 576), max(2, int(round(LOOP_S * rate))), fps=rate)
+    (the kick at its true frequency at every rate), as a forward-backward loop; each frame
+    is kept only as its message's bytes."""
+    n = max(2, int(round(LOOP_S * rate)))
     msgs = []
-    for frame in frames:
+    for fr in render_scene("pool_across", seed=0, fps=rate, duration=n / rate,
+                           size=(768, 576)):
+        frame = fr.image
         m = image_cls()
         m.height, m.width = frame.shape[:2]
         m.encoding, m.is_bigendian, m.step = "bgr8", 0, frame.shape[1] * 3
