@@ -238,13 +238,7 @@ def measure_wire(bgr_frames, frames: int = 50) -> dict | None:
         from std_msgs.msg import Header
     except ImportError as exc:
         return {"error": f"rclpy not importable: {exc}"}
-    msgs = []
-    for f in bgr_frames:
-        m = Image()
-        m.height, m.width = f.shape[:2]
-        m.encoding, m.step = "bgr8", f.shape[1] * 3
-        m.data = f.tobytes()
-        msgs.append(m)
+    msgs = [im.numpy_to_image(f, "bgr8", msg=Image()) for f in bgr_frames]
     raw = [serialize_message(m) for m in msgs]
     dec = [deserialize_message(r, Image) for r in raw]
     det = DirectionalDetector()

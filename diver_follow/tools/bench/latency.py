@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from diver_follow.footage import render_scene
+from diver_follow.image import numpy_to_image
 from diver_follow.stamps import NS_PER_S, ns_to_stamp
 from diver_follow.tools.nodeprocs import CAMERA, ros_env, start_nodes, stop_nodes, wait_for
 from diver_follow.tools.outputs import out_dir
@@ -189,11 +190,7 @@ def _camera_messages(image_cls, rate: float) -> list:
     msgs = []
     for fr in render_scene("pool_across", seed=0, fps=rate, duration=n / rate,
                            size=(768, 576)):
-        frame = fr.image
-        m = image_cls()
-        m.height, m.width = frame.shape[:2]
-        m.encoding, m.is_bigendian, m.step = "bgr8", 0, frame.shape[1] * 3
-        m.data = frame.tobytes()
+        m = numpy_to_image(fr.image, "bgr8", msg=image_cls())
         m.header.frame_id = "camera"
         msgs.append(m)
     return msgs + msgs[-2:0:-1]
