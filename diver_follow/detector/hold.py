@@ -73,6 +73,14 @@ class HoldState:
     kick_score: float
 
 
+def as_u8(img: np.ndarray) -> np.ndarray:
+    """A grey image as uint8 (any dtype; NaN as 0, clipped to 0-255)."""
+    img = np.asarray(img)
+    if img.dtype != np.uint8:
+        img = np.clip(np.nan_to_num(img.astype(np.float32)), 0, 255).astype(np.uint8)
+    return img
+
+
 class KickHold:
     """Follows the region of a confirmed kick detection between kicks.
 
@@ -99,13 +107,6 @@ class KickHold:
     @property
     def active(self) -> bool:
         return self.state is not None
-
-    @staticmethod
-    def _as_u8(img: np.ndarray) -> np.ndarray:
-        img = np.asarray(img)
-        if img.dtype != np.uint8:
-            img = np.clip(np.nan_to_num(img.astype(np.float32)), 0, 255).astype(np.uint8)
-        return img
 
     def _confirmed(self, stamp: float, x: float, y: float, diag: float) -> bool:
         """Book a kick at (x, y); True once ``confirm`` kicks within ``confirm_s`` lie near
@@ -150,7 +151,7 @@ class KickHold:
         """One frame: ``small`` is the frame reduced by ``scale`` (kx, ky: its px per source
         px; any dtype, taken as 8-bit), ``src_size`` the source (w, h) (``small``'s size
         over the scale if None)."""
-        small = self._as_u8(small)
+        small = as_u8(small)
         kx, ky = (float(v) for v in scale)
         if src_size is None:
             src_size = (small.shape[1] / kx, small.shape[0] / ky)
