@@ -60,6 +60,7 @@ detector:
     map_seeds: 4
     hold_max_s: 4.0
     hold_confirm: 3
+    rise_threshold: 2.5
     ego_method: "pc"
     ego_min_response: 0.05
     ego_max_shift: 1.0

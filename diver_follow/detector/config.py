@@ -84,6 +84,9 @@ DETECTOR_PARAMS = [
               "most this long after its last kick (0 = off)", "s", 0.0, 60.0),
     ParamSpec("hold_confirm", 3, "map: kick detections near one another within 1 s that start "
               "a hold", "", 1, 100),
+    ParamSpec("rise_threshold", 2.5, "map: detection threshold next to bright structure that "
+              "keeps rising against the scene for 1 s (bubbles, an ascending diver); at or "
+              "above map_threshold: off", "", 0.0, 1e6),
     ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift, "
               "see ego_method)"),
     ParamSpec("ego_method", "pc", "camera shift measurement: pc = phase correlation of the "

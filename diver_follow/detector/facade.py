@@ -1,12 +1,12 @@
 """``DirectionalDetector``: one grey frame in, one ``SpectraResult`` out, per frame.
 
 The facade runs the stages in order: reduce the frame (``reduce``) and measure the
-camera's shift (``egomotion``), store it in the ``SampleWindow``, take every operator's
+camera's shift (``egomotion``), store it in the ``SampleWindow``, step the rising-structure
+cue (``rise``, map mode, on the ``Reducer``'s hold image), take every operator's
 spectrum, measure it (``bands``), run the configured mode (``KickMapMode`` or
 ``PaperMode``; both take a ``FrameSpectra`` and return ``Detections``), apply the hold stage
-(map mode, on the ``Reducer``'s hold image), and turn the detections into a result in
-source pixels. It owns the stages' lifetimes: a change of geometry, window or mode builds
-them afresh.
+(map mode, on the hold image), and turn the detections into a result in source pixels.
+It owns the stages' lifetimes: a change of geometry, window or mode builds them afresh.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from diver_follow.detector.paper import PaperMode
 from diver_follow.detector.reduce import Reducer
 from diver_follow.detector.reference import Reference, ReferenceBins, as_reference
 from diver_follow.detector.result import FrameSpectra, SpectraResult
+from diver_follow.detector.rise import RiseCue
 from diver_follow.detector.window import SampleWindow, Scratch
 
 
@@ -89,7 +90,7 @@ class DirectionalDetector:
         self._ego = np.zeros(2)
         self._ego_exclude: list = []
         self._last_stamp = None
-        self._window = self._mode = self._hold = None
+        self._window = self._mode = self._hold = self._rise = None
         self.last_status = "bootstrapping"
         self.last_metrics: dict[str, np.ndarray] = {}
         if self._geo is not None:
@@ -101,8 +102,9 @@ class DirectionalDetector:
         if cfg.scoring == "map":
             self._mode = KickMapMode(cfg, self._window, self.keep_maps)
             self._hold = HoldStage(g, cfg.hold_max_s, cfg.hold_confirm)
+            self._rise = RiseCue()
         else:
-            self._mode, self._hold = PaperMode(cfg, g), None
+            self._mode, self._hold, self._rise = PaperMode(cfg, g), None, None
 
     def set_config(self, cfg: DetectorConfig) -> None:
         """Swap the config; a change of geometry, window or mode resets, thresholds do
@@ -172,16 +174,30 @@ class DirectionalDetector:
         cfg = self.cfg
         t1 = tic()
         holding = self._hold is not None and cfg.hold_max_s > 0
-        red, small, hold_scale = self._reducer.reduce(img, hold=holding)
+        rising = self._rise is not None and cfg.rise_threshold < cfg.map_threshold
+        red, small, hold_scale = self._reducer.reduce(img, hold=holding or rising)
+        shift = (0.0, 0.0)             # the scene's shift since the last frame, working px
         if cfg.ego_motion:             # on the half-size reduced image (shift x2)
             self._egom.min_response = cfg.ego_min_response
             d = self._egom.update(cv2.pyrDown(red), self._ego_exclude)
             if d is not None:
-                self._ego += (2.0 * d[0], 2.0 * d[1])
+                shift = (2.0 * d[0], 2.0 * d[1])
+                self._ego += shift
         frac = self._window.add(red, stamp, self._ego)
         frame_dt = stamp - self._last_stamp if self._last_stamp is not None else 0.0
         self._last_stamp = stamp
         t2 = tic()
+        if rising:                     # stepped every frame: it keeps a second of history
+            g = self._geo
+            found = self._rise.step(small, stamp, hold_scale,
+                                    (shift[0] * g.src_size[0] / g.work_size[0],
+                                     shift[1] * g.src_size[1] / g.work_size[1]))
+            # used only while nothing is held (the map's own rule: nothing detected)
+            self._mode.rise = None if holding and self._hold.hold.active else found
+        elif self._rise is not None:
+            self._rise.reset()
+            self._mode.rise = None
+        t2r = tic()
         res, det, stages = self._analyse(stamp, frac, frame_dt, tic)
         t3 = tic()
         if res is not None and holding:
@@ -189,7 +205,8 @@ class DirectionalDetector:
                              cfg.hold_confirm)
         t4 = tic()
         self._ego_exclude = self._exclusions(res, img.shape)
-        self.timing = {"convert": t1 - t0, "reduce": t2 - t1, **stages, "hold": t4 - t3,
+        self.timing = {"convert": t1 - t0, "reduce": t2 - t1, "rise": t2r - t2, **stages,
+                       "hold": t4 - t3,
                        "total": tic() - t0}
         return res
 

@@ -29,6 +29,7 @@ import numpy as np
 from diver_follow.detector.bands import op_score
 from diver_follow.detector.probes import MATCH_FRACTION, PROBE_GRID, Probes, low_fade
 from diver_follow.detector.result import Detections, FrameSpectra
+from diver_follow.detector.rise import CLUSTER_RADIUS as RISE_RADIUS
 from diver_follow.detector.window import shift_int
 
 MAP_BORDER = 2  # kick-map pixels at each image border that never detect
@@ -74,6 +75,7 @@ class KickMapMode:
         self.lim = max(1, int(math.ceil(self.geo.ego_lim / self.f)))
         self.ema = self.ema_egoi = None
         self.prev: list = []         # the previous frame's detections (map px)
+        self.rise = None             # this frame's rising cluster (source px) or None
         self.seeds: list = []        # this frame's directional seeds (map x, map y, evidence)
         self._view_key = self._view = None
 
@@ -234,7 +236,17 @@ class KickMapMode:
                     continue
                 yy, xx = np.ogrid[y0:y1, x0:x1]
                 thr[y0:y1, x0:x1][(xx - px) ** 2 + (yy - py) ** 2 <= r2 * r2] = held
-        peaks = np.flatnonzero((smap >= dil) & (smap >= thr))
+        local_max = smap >= dil
+        peaks = np.flatnonzero(local_max & (smap >= thr))
+        if not len(peaks) and self.rise is not None and not self.prev:
+            # nothing detected or held, and rising structure: the lower threshold near it
+            # (the cue finds a diver; it never competes with a detection)
+            sw, sh = self.geo.src_size
+            rx, ry = self.rise[0] * mw / sw, self.rise[1] * mh / sh
+            rr = RISE_RADIUS * mw
+            yy, xx = np.ogrid[0:mh, 0:mw]
+            near = (xx - rx) ** 2 + (yy - ry) ** 2 <= rr * rr
+            peaks = np.flatnonzero(local_max & near & (smap >= np.float32(cfg.rise_threshold)))
         peaks = peaks[np.argsort(-smap.reshape(-1)[peaks], kind="stable")]
         used = np.zeros(len(g.anchors), bool)
         chosen = []

@@ -20,7 +20,7 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS")
 PEER_SCENES = ("pool_across", "ocean_diagonal", "two_divers")
 PEERS = ("MOSSE", "KCF", "CSRT", "MIL")
-STAGES = ("to_luminance", "convert", "reduce", "gather", "fft", "score", "hold")
+STAGES = ("to_luminance", "convert", "reduce", "rise", "gather", "fft", "score", "hold")
 TARGETS = {"detector_fps": 500.0, "floor_ratio": 4.0, "kcf_speedup": 10.0,
            "csrt_speedup": 30.0,
            # image to thrust at 30 fps (ms), per shape: one process / three processes
