@@ -86,7 +86,7 @@ DETECTOR_PARAMS = [
               "a hold", "", 1, 100),
     ParamSpec("rise_threshold", 2.5, "map: detection threshold next to bright structure that "
               "keeps rising against the scene for 1 s (bubbles, an ascending diver); at or "
-              "above map_threshold: off", "", 0.0, 1e6),
+              "above map_threshold: off", "", 0.1, 1e6),
     ParamSpec("ego_motion", True, "compensate the camera's own motion (global image shift, "
               "see ego_method)"),
     ParamSpec("ego_method", "pc", "camera shift measurement: pc = phase correlation of the "
