@@ -170,3 +170,49 @@ def test_rise_threshold_at_or_above_map_threshold_turns_the_stage_off():
     assert det._mode.rise is None
     assert det._rise.rate == 0.0 and det._rise.centre is None
 
+
+
+def _up2(img: np.ndarray) -> np.ndarray:
+    return cv2.resize(img, (2 * W, 2 * H), interpolation=cv2.INTER_LINEAR)
+
+
+def test_a_wide_frame_is_reduced_and_the_scene_shift_converted_from_source_px():
+    # a 640 px hold image of a 1280 px source (scale 0.5): one 320 px unit = 4 source px.
+    # The scene scrolls up 5 units a frame (20 source px) and the dots rise 10 units: they
+    # rise against the scene only if the 20 source px are taken as 5 units.
+    n = 20
+    frames = [_up2(_frame(160.0, 220.0 - 10.0 * i, scroll=5.0 * i)) for i in range(n)]
+    cue, out = _run(frames, scale=(0.5, 0.5), shifts=[(0.0, -20.0)] * n)
+    assert out[-1] is not None
+    x, y = out[-1]
+    assert 4 * 100 <= x <= 4 * 220 and y <= 4 * 240      # source px, near the dots' column
+    # the same dots moving with the scene (all 10 units a frame): nothing rises against it
+    frames = [_up2(_frame(160.0, 220.0 - 10.0 * i, scroll=10.0 * i)) for i in range(n)]
+    _, out = _run(frames, scale=(0.5, 0.5), shifts=[(0.0, -40.0)] * n)
+    assert all(o is None for o in out)
+
+
+def test_a_repeated_stamp_keeps_the_history():
+    cue = RiseCue()
+    for i, (x, y) in enumerate(_path(0.0, -5.0, n=5)):
+        cue.step(_frame(x, y), i / FPS, (1.0, 1.0))
+    cue.step(_frame(160, 170), 4 / FPS, (1.0, 1.0))
+    assert len(cue._hist) == 5
+
+
+def test_the_detector_runs_the_cue_on_its_frames_and_mutes_it_while_a_hold_is_active():
+    from diver_follow.detector.hold import HoldState
+
+    det = DirectionalDetector(DetectorConfig())
+    path = _path(0.0, -5.0, n=25)
+    for i, (x, y) in enumerate(path):
+        det.process(_frame(x, y), i / FPS)
+    assert det._mode.rise is not None              # the dots rose against a still scene
+    assert abs(det._mode.rise[0] - 160.0) <= 0.15 * W
+    det._hold.hold.state = HoldState(100.0, 100.0, 50.0, 50.0, 2.4, 8.0)
+    det.process(_frame(160.0, 70.0), 2.5)
+    assert det._mode.rise is None                  # used only while nothing is held
+    det._hold.hold.state = None
+    det.set_config(DetectorConfig(rise_threshold=7.0))
+    det.process(_frame(160.0, 65.0), 2.6)
+    assert det._mode.rise is None and det._rise.centre is None   # turned off live

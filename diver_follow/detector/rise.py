@@ -15,8 +15,11 @@ rises when it moves up by at least ``MIN_RISE`` image widths per second relative
 scene, and more up than sideways (``MAX_SLANT``). Over the last ``HISTORY_S`` the rising
 points are pooled; of the newest ``MAX_CENTRES`` of them, the one with the most others
 within ``CLUSTER_RADIUS`` x the image width is the cluster's centre, and that count per
-step the cluster's rate. The cue is on where the rate has stayed at least ``MIN_RATE``
-for ``PERSIST_S``: a burst of bubbles, an ascent, not a frame's noise.
+step the cluster's rate. The cue is on once the rate has stayed at least ``MIN_RATE``
+for ``PERSIST_S``. The rate is pooled over ``HISTORY_S``, so a burst of about 0.2 s (a
+breath's bubbles) holds it that long; a single frame's noise does not. The pooled points
+stay where they were seen (not moved with the camera): within the cluster radius that
+matters only for fast pans.
 
 Written here with OpenCV's top-hat, corners and Lucas-Kanade; the pooling is a few
 lines of numpy that no library does for us.
@@ -66,7 +69,7 @@ class RiseCue:
         self.reset()
 
     def reset(self) -> None:
-        self._prev = None                # (stamp, top-hat image) of the last step
+        self._prev = None                # (stamp, image, top-hat) of the last step
         self._shift = np.zeros(2)        # the scene's shift since then (source px)
         self._hist: collections.deque = collections.deque()   # (stamp, (n, 2) source px)
         self._since = None               # stamp since which the rate is >= MIN_RATE
@@ -98,7 +101,7 @@ class RiseCue:
         """One frame (``stamp`` s); returns the cluster's centre while the cue is on."""
         kx, ky = (float(v) for v in scale)
         self._shift += np.asarray(shift, np.float64)
-        if self._prev is not None and 0.0 < stamp - self._prev[0] < STEP_S - 1e-3:
+        if self._prev is not None and 0.0 <= stamp - self._prev[0] < STEP_S - 1e-3:
             return self._on                   # too soon: the next frame takes this shift
         h, w = small.shape[:2]
         rh = max(8, int(round(h * RISE_WIDTH / w)))
