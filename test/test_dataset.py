@@ -137,6 +137,70 @@ def test_resampled_clip_keeps_every_nth_frame_and_scales_boxes(clips):
             dataset.resampled(c, **bad)
 
 
+def test_a_clip_started_later_drops_its_first_frames_and_shifts_the_boxes(clips):
+    root, truth = clips
+    c = {x.name: x for x in discover_clips(root)}["diver"]
+    full = list(c.frames())
+    s = dataset.started(c, 3)
+    got = list(s.frames())
+    assert [i for i, _, _ in got] == list(range(len(full) - 3))
+    assert [t for _, t, _ in got] == pytest.approx([i / FPS for i in range(len(got))])
+    for (j, _, img), (i, _, src) in zip(got, full[3:]):
+        assert np.array_equal(img, src)
+        assert s.gt[j] == c.gt[i]
+    assert dataset.started(c, 0).gt == c.gt and s.fps == c.fps and not s.negative
+    # after resampling, a start counts the frames kept: 1 in 2, then 2 of those later
+    r = dataset.resampled(c, every=2, scale=0.5)
+    rs = dataset.started(r, 2)
+    kept = list(r.frames())
+    later = list(rs.frames())
+    assert len(later) == len(kept) - 2
+    assert all(np.array_equal(a[2], b[2]) for a, b in zip(later, kept[2:]))
+    assert rs.gt[0] == r.gt[2]
+    assert later[0][1] == 0.0 and later[1][1] == pytest.approx(2 / FPS)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(DatasetError, match="start"):
+            dataset.started(c, bad)
+    with pytest.raises(DatasetError, match="before starting"):
+        dataset.resampled(s, every=2)
+
+
+def test_results_over_later_starts(clips):
+    root, _ = clips
+    res = dataset.dataset_results(root, starts=3)
+    assert res["starts"] == 3
+    for name in ("diver", "negative"):
+        runs = res["clips"][name]["starts"]
+        assert len(runs) == 2                   # starts 1 and 2 (start 0: "methods")
+        for k, r in enumerate(runs, 1):
+            assert set(r) == set(dataset.METHODS)
+            assert r["centre"]["frames"] == res["clips"][name]["methods"]["centre"]["frames"] - k
+    assert all(r["centre"]["false_track_per_1000"] == 1000.0
+               for r in res["clips"]["negative"]["starts"])
+    md = dataset.format_markdown(res)
+    assert "Start-offset spread: each clip also started 1 to 2 frames later" in md
+    assert "| negative (negative) | always centre | 3 | n/a | n/a | 1000.00 / 1000.00 / " \
+        "1000.00 |" in md
+    row = next(line for line in md.splitlines()
+               if line.startswith("| diver | this detector | 3 |"))
+    hits = [r["ours"]["hit_rate"] for r in [res["clips"]["diver"]["methods"],
+                                            *res["clips"]["diver"]["starts"]]]
+    assert f"{100 * min(hits):.1f}%" in row and f"{100 * max(hits):.1f}%" in row
+    once = dict(res, clips={n: {k: v for k, v in c.items() if k != "starts"}
+                            for n, c in res["clips"].items()})
+    assert "Start-offset" not in dataset.format_markdown(once)
+    for bad in (0, 1.5, dataset.MAX_STARTS + 1):
+        with pytest.raises(DatasetError, match="starts"):
+            dataset.dataset_results(root, starts=bad)
+
+
+def test_the_spread_of_a_metric_counts_never():
+    assert dataset._span([0.5, None, 0.25, 1.0], pct=True) == "25.0% / 50.0% / 100.0%; never in 1"
+    assert dataset._span([None, None], unit=" s") == "never"
+    assert dataset._span([2.0, 4.0], unit=" s") == "2.00 s / 3.00 s / 4.00 s"
+    assert dataset._span([]) == "n/a"
+
+
 # ------------------------------------------------------------ the always-centre baseline
 def test_always_centre_baseline_numbers(clips):
     root, truth = clips
@@ -261,6 +325,13 @@ def test_results_footage_end_to_end(clips, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results",
                           "--every", "2"], cwd=ROOT, capture_output=True, text=True)
     assert bad.returncode != 0 and "need --footage" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results",
+                          "--starts", "2"], cwd=ROOT, capture_output=True, text=True)
+    assert bad.returncode != 0 and "--starts need --footage" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "diver_follow.tools.cli", "results",
+                          "--footage", str(root), "--starts", "0"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "starts: a whole number of runs" in bad.stderr
 
 
 # ------------------------------------------------------------ the real clips

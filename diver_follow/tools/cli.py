@@ -111,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scale", type=float, default=1.0, metavar="F",
                    help="with --footage: resize every frame (and box) by F: how the result "
                    "depends on the image size")
+    s.add_argument("--starts", type=int, default=1, metavar="K",
+                   help="with --footage: also run every clip started 1 .. K-1 frames later "
+                   "and add the spread (min / median / max) of each metric over the K runs: "
+                   "how much a number owes to where the clip begins")
 
     s = sub.add_parser("kick-rate", help="measure each annotated diver's kick frequency in "
                        "a folder of clips (box-following crops, spectrum over its 1/f fit)")
@@ -256,14 +260,15 @@ def cmd_evaluate(a):
 
 def cmd_results(a):
     if a.footage is None:
-        if a.roc or a.fps is not None or a.out or a.every != 1 or a.scale != 1.0:
-            raise SystemExit("diver-follow results: --roc, --fps, --out, --every and --scale "
-                             "need --footage DIR")
+        if (a.roc or a.fps is not None or a.out or a.every != 1 or a.scale != 1.0
+                or a.starts != 1):
+            raise SystemExit("diver-follow results: --roc, --fps, --out, --every, --scale "
+                             "and --starts need --footage DIR")
         print(results_table(seconds=a.seconds, as_json=a.json, params=a.params))
         return 0
     res = dataset.dataset_results(a.footage, params=a.params, fps=a.fps, roc=bool(a.roc),
                                   scene_seconds=a.roc_seconds, log=dataset.stderr_log,
-                                  every=a.every, scale=a.scale)
+                                  every=a.every, scale=a.scale, starts=a.starts)
     if a.roc:
         separation.plot_separation(res["_samplers"], a.roc)
     md = dataset.format_markdown(res)

@@ -30,6 +30,7 @@ import re
 import sys
 import time
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 from pathlib import Path
 
 import cv2
@@ -49,6 +50,8 @@ PAPER_MODES = {"paper_ratio": {"layout": "paper", "scoring": "ratio"},
                "paper_bhattacharyya": {"layout": "paper", "scoring": "bhattacharyya"}}
 ROC_SCENE_SECONDS = 8.0
 ROC_SCENE_SEED = 2
+#: most runs per clip of ``dataset_results(starts=...)``
+MAX_STARTS = 100
 
 
 class DatasetError(EvalError):
@@ -67,6 +70,7 @@ class Clip:
     gt: dict = field(default_factory=dict)   # frame (0-based) -> GTFrame; {} = negative
     every: int = 1               # keep every n-th source frame (fps is already divided)
     scale: float = 1.0           # resize factor of every frame (gt is already scaled)
+    start: int = 0               # kept frames left out at the start (gt is already shifted)
 
     @property
     def negative(self) -> bool:
@@ -75,18 +79,18 @@ class Clip:
     def frames(self):
         """``(index, stamp_s, image)`` for every kept frame, stamp = index / fps."""
         src = open_source(self.source, fps=self.fps * self.every).frames()
-        if self.every == 1 and self.scale == 1.0:
+        if self.every == 1 and self.scale == 1.0 and not self.start:
             yield from src
             return
         for i, _, img in src:
-            if i % self.every:
+            if i % self.every or i // self.every < self.start:
                 continue
             if self.scale != 1.0:
                 h, w = img.shape[:2]
                 size = (max(1, int(round(w * self.scale))), max(1, int(round(h * self.scale))))
                 img = cv2.resize(img, size, interpolation=cv2.INTER_AREA if self.scale < 1.0
                                  else cv2.INTER_LINEAR)
-            j = i // self.every
+            j = i // self.every - self.start
             yield j, j / self.fps, img
 
 
@@ -98,12 +102,26 @@ def resampled(clip: Clip, every: int = 1, scale: float = 1.0) -> Clip:
         raise DatasetError(f"every: a whole number of frames >= 1, not {every!r}")
     if not (math.isfinite(scale) and 0.05 <= scale <= 8.0):
         raise DatasetError(f"scale: a factor in [0.05, 8], not {scale!r}")
+    if clip.start:
+        raise DatasetError("resample a clip before starting it later, not after")
     every = int(every)
     gt = {i // every: GTFrame([tuple(v * scale for v in b) for b in g.boxes],
                               [tuple(v * scale for v in c) for c in g.centres])
           for i, g in clip.gt.items() if i % every == 0}
     return Clip(clip.name, clip.folder, clip.source, clip.fps / every, clip.fps_from, gt,
                 every=every, scale=float(scale))
+
+
+def started(clip: Clip, k: int) -> Clip:
+    """``clip`` as a camera switched on ``k`` of its frames later: the frames and boxes from
+    there on, indexed and stamped from 0 again (after ``resampled``, ``k`` counts the frames
+    it keeps). The same footage, begun a moment later: how much a result owes to where the
+    clip happens to begin."""
+    if isinstance(k, bool) or int(k) != k or k < 0:
+        raise DatasetError(f"start: a whole number of frames >= 0, not {k!r}")
+    k = int(k)
+    gt = {i - k: g for i, g in clip.gt.items() if i >= k}
+    return dc_replace(clip, gt=gt, start=clip.start + k)
 
 
 def read_clip_truth(path) -> dict[int, GTFrame]:
@@ -255,32 +273,57 @@ def score_clip(clip: Clip, params=None, methods=METHODS, sampler=None, log=None)
         res["image_size"] = list(size)
         out[m] = res
         if log:
-            log(f"{clip.name}: {METHOD_LABELS[m]}: {len(rows)} frames, "
+            log(f"{clip.name}{f' (from frame {clip.start})' if clip.start else ''}: "
+                f"{METHOD_LABELS[m]}: {len(rows)} frames, "
                 f"{time.perf_counter() - t0:.1f} s")
     return out
 
 
 def dataset_results(root, params=None, fps=None, roc: bool = False,
                     scene_seconds: float = ROC_SCENE_SECONDS, log=None, every: int = 1,
-                    scale: float = 1.0) -> dict:
+                    scale: float = 1.0, starts: int = 1) -> dict:
     """Score every clip in ``root`` with every method; with ``roc`` also the separation
     of the final score and its cues on the clips and on generated scenes; ``every`` and
-    ``scale`` resample every clip first (``resampled``)."""
+    ``scale`` resample every clip first (``resampled``). With ``starts`` K > 1 every clip
+    is also scored started 1 .. K-1 frames later (``started``), under the clip's
+    ``"starts"`` (one ``score_clip`` result each, in order; a start that leaves no frame, or
+    no diver in a diver clip, ends the list)."""
+    if isinstance(starts, bool) or int(starts) != starts or not 1 <= starts <= MAX_STARTS:
+        raise DatasetError(f"starts: a whole number of runs in [1, {MAX_STARTS}], not "
+                           f"{starts!r}")
     t0 = time.perf_counter()
     clips = [resampled(c, every, scale) for c in discover_clips(root, fps)]
     clips_s = RegionSampler() if roc else None
     res: dict = {"footage": str(root), "params": str(params) if params else None,
-                 "every": int(every), "scale": float(scale), "clips": {}}
+                 "every": int(every), "scale": float(scale), "starts": int(starts),
+                 "clips": {}}
     for c in clips:
         res["clips"][c.name] = {"fps": c.fps, "fps_from": c.fps_from,
                                 "negative": c.negative,
                                 "methods": score_clip(c, params, sampler=clips_s, log=log)}
+        if starts > 1:
+            res["clips"][c.name]["starts"] = later_starts(c, int(starts), params, log)
     if roc:
         gen = sample_scenes(params, scene_seconds, log=log)
         res["separation"] = separation({"clips": clips_s, "generated": gen})
         res["_samplers"] = {"clips": clips_s, "generated": gen}
     res["seconds"] = time.perf_counter() - t0
     return res
+
+
+def later_starts(clip: Clip, starts: int, params=None, log=None) -> list[dict]:
+    """``score_clip`` of ``clip`` started 1 .. ``starts`` - 1 frames later, while the
+    start leaves frames (and, for a diver clip, a diver)."""
+    out = []
+    for k in range(1, starts):
+        s = started(clip, k)
+        if s.negative != clip.negative:
+            break
+        r = score_clip(s, params, log=log)
+        if not next(iter(r.values()))["frames"]:
+            break
+        out.append(r)
+    return out
 
 
 def sample_scenes(params=None, seconds: float = ROC_SCENE_SECONDS, seed: int = ROC_SCENE_SEED,
@@ -324,6 +367,44 @@ def _resampling(res: dict) -> str:
             f"that leaves), frames resized x{scale:g}, boxes with them.")
 
 
+def _span(values, pct=False, unit="") -> str:
+    """'min / median / max' of ``values`` (None = never), with how many were None."""
+    got = sorted(v for v in values if v is not None)
+    never = len(values) - len(got)
+    if not got:
+        return "never" if values else "n/a"
+    mid = got[len(got) // 2] if len(got) % 2 else 0.5 * (got[len(got) // 2 - 1]
+                                                         + got[len(got) // 2])
+    text = " / ".join(_cell(v, pct, unit) for v in (got[0], mid, got[-1]))
+    return text + (f"; never in {never}" if never else "")
+
+
+def _spread_table(res: dict) -> list[str]:
+    """The start-offset table of ``dataset_results(starts=K)``: per clip and method the
+    spread over the runs (start 0 and each later start)."""
+    if not any(c.get("starts") for c in res["clips"].values()):
+        return []
+    out = ["", f"Start-offset spread: each clip also started 1 to {res['starts'] - 1} frames "
+           "later (the same footage, begun a moment later; start 0 is the table above). "
+           "Per method, min / median / max over the runs; a diver clip never acquired "
+           "counts as a 0 % hit rate, and 'never' as no acquisition time.", "",
+           "| clip | method | runs | hit rate | acquire after window | false-track /1000 |",
+           "|---|---|---|---|---|---|"]
+    for name, c in res["clips"].items():
+        runs = [c["methods"], *c.get("starts", [])]
+        for m in c["methods"]:
+            rs = [r[m] for r in runs if m in r]
+            hit = [r.get("hit_rate") for r in rs]
+            acq = [r.get("acquire_after_window_s") for r in rs]
+            ft = [r.get("false_track_per_1000") for r in rs]
+            neg = c["negative"]
+            out.append(f"| {name}{' (negative)' if neg else ''} | {METHOD_LABELS.get(m, m)} | "
+                       f"{len(rs)} | {'n/a' if neg else _span(hit, pct=True)} | "
+                       f"{'n/a' if neg else _span(acq, unit=' s')} | "
+                       f"{_span(ft) if any(v is not None for v in ft) else 'n/a'} |")
+    return out
+
+
 def format_markdown(res: dict) -> str:
     """The clip table (and, with a separation, its AUC and threshold tables)."""
     out = [f"Real footage: `{res['footage']}`"
@@ -354,6 +435,7 @@ def format_markdown(res: dict) -> str:
                              f"detector status \"{s}\"")
     if notes:
         out += ["", *notes]
+    out += _spread_table(res)
     sep = res.get("separation")
     if sep:
         groups = list(next(iter(sep["per_place"].values())))
