@@ -5,6 +5,13 @@
 kick_hz, band energy). The detector must reproduce it: the same indices, directions and
 statuses, floats within ``RTOL`` (relative) / ``ATOL`` (absolute). Re-record only for an
 intended change of the detector's output: ``python test/test_detector_bags.py --record``.
+
+The float32 sums behind the numbers go through OpenBLAS and OpenCV kernels that each CPU
+picks for itself (AVX-512 or AVX2), so the last digits differ between machines. Measured
+against the recording on an AMD EPYC without AVX-512: every field within 1e-4 relative
+(the 5-digit rounding), except the score of the paper's ratio mode, a kick-band energy
+over the energy above the band, whose small denominators take the difference to 5.5e-4;
+that score alone is compared within ``RTOL_RATIO_SCORE``.
 """
 
 from __future__ import annotations
@@ -31,7 +38,10 @@ MODES = {
     "paper_bhattacharyya": {"layout": "paper", "scoring": "bhattacharyya"},
 }
 RTOL, ATOL = 2e-4, 1e-4
+RTOL_RATIO_SCORE = 2e-3
 FIELDS = ("centre", "score", "kick_hz", "band_energy")
+FIELDS_ALL = ("cx", "cy", "score", "kick_hz", "band_energy")   # the float columns
+SCORE = FIELDS_ALL.index("score")
 
 
 def _detector(overrides: dict):
@@ -85,8 +95,13 @@ def test_detector_reproduces_the_recorded_bag_output(recorded, bag, mode):
         assert st == st0, where
         assert [c[:2] for c in cs] == [c[:2] for c in cs0], where
         if cs:
-            np.testing.assert_allclose(np.array(cs)[:, 2:], np.array(cs0)[:, 2:],
-                                       rtol=RTOL, atol=ATOL, err_msg=where)
+            a, b = np.array(cs)[:, 2:], np.array(cs0)[:, 2:]
+            rtol = np.full(a.shape[1], RTOL)
+            if mode == "paper_ratio":
+                rtol[SCORE] = RTOL_RATIO_SCORE
+            for j in range(a.shape[1]):
+                np.testing.assert_allclose(a[:, j], b[:, j], rtol=rtol[j], atol=ATOL,
+                                           err_msg=f"{where}, {FIELDS_ALL[j]}")
 
 
 if __name__ == "__main__":
