@@ -9,6 +9,7 @@ machine. Both are set before anything imports rclpy. Each rclpy test gets a priv
 
 from __future__ import annotations
 
+import atexit
 import fcntl
 import os
 import sys
@@ -35,7 +36,8 @@ def _claim_domain() -> int:
         except OSError:
             fh.close()
             continue
-        _DOMAIN_LOCK = fh  # held until this process exits
+        _DOMAIN_LOCK = fh  # held until this process exits, closed (unlocked) then
+        atexit.register(fh.close)
         return domain
     raise RuntimeError("no free ROS_DOMAIN_ID in 17..100 for this test process")
 
