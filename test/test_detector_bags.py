@@ -39,9 +39,7 @@ MODES = {
 }
 RTOL, ATOL = 2e-4, 1e-4
 RTOL_RATIO_SCORE = 2e-3
-FIELDS = ("centre", "score", "kick_hz", "band_energy")
-FIELDS_ALL = ("cx", "cy", "score", "kick_hz", "band_energy")   # the float columns
-SCORE = FIELDS_ALL.index("score")
+FLOATS = ("cx", "cy", "score", "kick_hz", "band_energy")   # a candidate's float columns
 
 
 def _detector(overrides: dict):
@@ -96,12 +94,11 @@ def test_detector_reproduces_the_recorded_bag_output(recorded, bag, mode):
         assert [c[:2] for c in cs] == [c[:2] for c in cs0], where
         if cs:
             a, b = np.array(cs)[:, 2:], np.array(cs0)[:, 2:]
-            rtol = np.full(a.shape[1], RTOL)
-            if mode == "paper_ratio":
-                rtol[SCORE] = RTOL_RATIO_SCORE
-            for j in range(a.shape[1]):
-                np.testing.assert_allclose(a[:, j], b[:, j], rtol=rtol[j], atol=ATOL,
-                                           err_msg=f"{where}, {FIELDS_ALL[j]}")
+            for j, name in enumerate(FLOATS):
+                rtol = (RTOL_RATIO_SCORE if mode == "paper_ratio" and name == "score"
+                        else RTOL)
+                np.testing.assert_allclose(a[:, j], b[:, j], rtol=rtol, atol=ATOL,
+                                           err_msg=f"{where}, {name}")
 
 
 if __name__ == "__main__":
