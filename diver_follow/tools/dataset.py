@@ -291,18 +291,19 @@ def dataset_results(root, params=None, fps=None, roc: bool = False,
     if isinstance(starts, bool) or int(starts) != starts or not 1 <= starts <= MAX_STARTS:
         raise DatasetError(f"starts: a whole number of runs in [1, {MAX_STARTS}], not "
                            f"{starts!r}")
+    starts = int(starts)
     t0 = time.perf_counter()
     clips = [resampled(c, every, scale) for c in discover_clips(root, fps)]
     clips_s = RegionSampler() if roc else None
     res: dict = {"footage": str(root), "params": str(params) if params else None,
-                 "every": int(every), "scale": float(scale), "starts": int(starts),
+                 "every": int(every), "scale": float(scale), "starts": starts,
                  "clips": {}}
     for c in clips:
         res["clips"][c.name] = {"fps": c.fps, "fps_from": c.fps_from,
                                 "negative": c.negative,
                                 "methods": score_clip(c, params, sampler=clips_s, log=log)}
         if starts > 1:
-            res["clips"][c.name]["starts"] = later_starts(c, int(starts), params, log)
+            res["clips"][c.name]["starts"] = later_starts(c, starts, params, log)
     if roc:
         gen = sample_scenes(params, scene_seconds, log=log)
         res["separation"] = separation({"clips": clips_s, "generated": gen})
@@ -392,12 +393,12 @@ def _spread_table(res: dict) -> list[str]:
            "|---|---|---|---|---|---|"]
     for name, c in res["clips"].items():
         runs = [c["methods"], *c.get("starts", [])]
+        neg = c["negative"]
         for m in c["methods"]:
             rs = [r[m] for r in runs if m in r]
             hit = [r.get("hit_rate") for r in rs]
             acq = [r.get("acquire_after_window_s") for r in rs]
             ft = [r.get("false_track_per_1000") for r in rs]
-            neg = c["negative"]
             out.append(f"| {name}{' (negative)' if neg else ''} | {METHOD_LABELS.get(m, m)} | "
                        f"{len(rs)} | {'n/a' if neg else _span(hit, pct=True)} | "
                        f"{'n/a' if neg else _span(acq, unit=' s')} | "
