@@ -556,3 +556,51 @@ def test_committed_bags_regenerate_byte_identically(name, tmp_path):
     assert fresh.keys() == committed.keys()
     for k in committed:
         assert fresh[k] == committed[k], k
+
+
+def _floor_quad(z_near: float):
+    """A 4 m wide floor quad 0.5 m below a camera at (0, 2, 0) looking along +z, from
+    depth ``z_near`` to 6 m (world z = camera depth here)."""
+    from diver_follow.footage.objects import Drawable, Prim
+    pts = np.array([[-2.0, 2.5, z_near], [2.0, 2.5, z_near], [2.0, 2.5, 6.0],
+                    [-2.0, 2.5, 6.0]])
+    return Drawable(pts, [Prim("poly", (0, 1, 2, 3), (), (0.8, 0.8, 0.8))], "box")
+
+
+def test_clip_near_cuts_a_polygon_to_its_part_in_front():
+    from diver_follow.footage.raster import NEAR, clip_near
+    dr = _floor_quad(-1.0)                     # its near edge behind the camera
+    z = dr.points[:, 2].copy()
+    pts, prims = clip_near(dr.points, z, dr.prims)
+    ids = prims[0].idx
+    assert len(ids) == 4 and set(ids) >= {2, 3}     # the far corners kept
+    assert np.all(pts[list(ids), 2] >= NEAR - 1e-12)
+    cut = [i for i in ids if i >= 4]
+    assert len(cut) == 2 and np.allclose(pts[cut, 2], NEAR)
+    assert np.allclose(sorted(pts[cut, 0]), [-2.0, 2.0])   # on the quad's side edges
+    # a polygon wholly in front (or wholly behind) is left alone, points and all
+    front = _floor_quad(0.5)
+    p2, q2 = clip_near(front.points, front.points[:, 2].copy(), front.prims)
+    assert p2 is front.points and q2 is front.prims
+
+
+def test_a_face_crossing_the_near_plane_is_drawn():
+    """A face with corners behind the camera (a rock overhang looked up under) used to be
+    dropped whole on the frames where a corner crossed: the rock flickered out."""
+    from diver_follow.footage.camera import Camera
+    from diver_follow.footage.catalogue import POOL
+    from diver_follow.footage.raster import clip_sprite, rasterise
+    cam = CameraPose(0.0, 2.0, 0.0)
+    veil = np.zeros((4, 4, 3), np.float32)
+    whole = rasterise(_floor_quad(0.5), cam, veil, Camera((160, 120)), POOL)
+    crossing = rasterise(_floor_quad(-1.0), cam, veil, Camera((160, 120)), POOL)
+    assert whole is not None and crossing is not None
+    # the crossing face covers the bottom row of the image under the camera
+    ys, xs = np.nonzero(crossing.alpha8 > 128)
+    assert crossing.y0 + ys.max() >= 119 and crossing.x0 + xs.min() <= 80 <= crossing.x0 + xs.max()
+    # and the same pixels as the face cut at 0.5 m (whose near edge is already below the
+    # image): the cut changes only what the camera cannot see
+    def covered(sp):
+        (iy0, iy1, ix0, ix1), src = clip_sprite(sp, 160, 120)
+        return int((sp.alpha8[src] > 128).sum())
+    assert covered(crossing) == covered(whole) > 0

@@ -39,6 +39,48 @@ def clip_sprite(sp: Sprite, W: int, H: int):
     return (iy0, iy1, ix0, ix1), (slice(ay0, ay0 + iy1 - iy0), slice(ax0, ax0 + ix1 - ix0))
 
 
+#: the near plane (m along the optical axis): primitives are drawn in front of it only
+NEAR = 0.1
+
+
+def clip_near(points: np.ndarray, z: np.ndarray, prims: list) -> tuple[np.ndarray, list]:
+    """Polygons that cross the near plane cut to their part in front of it.
+
+    A "poly" prim with vertices on both sides of ``NEAR`` (camera depth ``z`` per point)
+    gets the Sutherland-Hodgman clip of its outline against the plane: the vertices in
+    front, and where an edge crosses, the crossing point (camera depth is affine in world
+    coordinates, so the world-space interpolation lands on the plane). The new points are
+    appended to ``points``; other prims and the existing indices are unchanged. Without
+    this, a large face with one corner behind the camera (a rock overhang the camera looks
+    up under) was dropped whole on the frames where that corner crossed, and the rock
+    flickered out of the picture.
+    """
+    extra: list[np.ndarray] = []
+    out = list(prims)
+    n0 = len(points)
+    for j, p in enumerate(prims):
+        if p.kind != "poly":
+            continue
+        zz = z[list(p.idx)]
+        if not (zz.min() < NEAR <= zz.max()):
+            continue
+        ids: list[int] = []
+        m = len(p.idx)
+        for k in range(m):
+            a, b = p.idx[k], p.idx[(k + 1) % m]
+            za, zb = float(z[a]), float(z[b])
+            if za >= NEAR:
+                ids.append(a)
+            if (za >= NEAR) != (zb >= NEAR):
+                t = (NEAR - za) / (zb - za)
+                extra.append(points[a] + t * (points[b] - points[a]))
+                ids.append(n0 + len(extra) - 1)
+        out[j] = p._replace(idx=tuple(ids))
+    if not extra:
+        return points, prims
+    return np.concatenate([points, np.asarray(extra)]), out
+
+
 def rasterise(dr: Drawable, cam: CameraPose, veil_lo: np.ndarray, camera_model: Camera,
               water: WaterSpec) -> Optional[Sprite]:
     """Draw one drawable from ``cam`` (2x supersampled) into a ``Sprite``: radiance
@@ -53,6 +95,11 @@ def rasterise(dr: Drawable, cam: CameraPose, veil_lo: np.ndarray, camera_model: 
     f = cm.focal(cam)
     pts3 = dr.points
     uv, z = cm.project(pts3, cam)
+    pts3, prims = clip_near(pts3, z, prims)
+    if len(pts3) != len(uv):
+        uv, z = cm.project(pts3, cam)
+        # a crossing point lies on the plane within rounding
+        z = np.where(np.abs(z - NEAR) < 1e-9, NEAR, z)
     C = cam.position
     dist = np.linalg.norm(pts3 - C, axis=1)
     wat = water
@@ -68,7 +115,7 @@ def rasterise(dr: Drawable, cam: CameraPose, veil_lo: np.ndarray, camera_model: 
     zmean = np.add.reduceat(zf, starts) / counts
     dmean = np.add.reduceat(dist[flat], starts) / counts
     ymean = np.add.reduceat(pts3[flat, 1], starts) / counts
-    keep = zmin >= 0.1
+    keep = zmin >= NEAR
     has_n = [i for i, p in enumerate(prims) if p.normal is not None]
     if has_n:
         cen = np.add.reduceat(pts3[flat], starts, axis=0) / counts[:, None]
