@@ -584,6 +584,31 @@ def test_clip_near_cuts_a_polygon_to_its_part_in_front():
     assert p2 is front.points and q2 is front.prims
 
 
+def test_clip_near_cuts_capsules_and_rails_at_their_crossings():
+    from diver_follow.footage.objects import Prim
+    from diver_follow.footage.raster import NEAR, clip_near
+    # points along the optical axis at depths -1, 1, 3, -1, 2 (x = depth for a check)
+    d = np.array([-1.0, 1.0, 3.0, -1.0, 2.0])
+    pts = np.stack([d, np.zeros(5), d], axis=1)
+    cap_back = Prim("cap", (0, 1), (0.1, 0.3), (1.0, 1.0, 1.0))     # first end behind
+    cap_front = Prim("cap", (1, 0), (0.3, 0.1), (1.0, 1.0, 1.0))    # second end behind
+    rail = Prim("rail", (1, 2, 3, 4), (0.05,), (1.0, 1.0, 1.0))     # front, back, front
+    p2, q = clip_near(pts, d.copy(), [cap_back, cap_front, rail])
+    # a cap keeps its end in front; its other end moves to the plane, radius interpolated
+    t = (NEAR + 1.0) / 2.0
+    assert q[0].idx[1] == 1 and p2[q[0].idx[0], 2] == pytest.approx(NEAR)
+    assert q[0].radius == pytest.approx((0.1 + t * 0.2, 0.3))
+    assert q[1].idx[0] == 1 and p2[q[1].idx[1], 2] == pytest.approx(NEAR)
+    assert q[1].radius == pytest.approx((0.3, 0.1 + t * 0.2))
+    # the rail splits into its two runs in front, each ended at the plane
+    runs = [q[2].idx, q[3].idx]
+    assert len(q) == 4 and runs[0][:2] == (1, 2) and runs[1][-1] == 4
+    assert p2[runs[0][-1], 2] == pytest.approx(NEAR) and p2[runs[1][0], 2] == pytest.approx(NEAR)
+    assert len(runs[0]) == 3 and len(runs[1]) == 2
+    # the original points are kept at their indices
+    assert np.array_equal(p2[:5], pts)
+
+
 def test_a_face_crossing_the_near_plane_is_drawn():
     """A face with corners behind the camera (a rock overhang looked up under) used to be
     dropped whole on the frames where a corner crossed: the rock flickered out."""

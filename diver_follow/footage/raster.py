@@ -44,38 +44,69 @@ NEAR = 0.1
 
 
 def clip_near(points: np.ndarray, z: np.ndarray, prims: list) -> tuple[np.ndarray, list]:
-    """Polygons that cross the near plane cut to their part in front of it.
+    """Primitives that cross the near plane cut to their part in front of it.
 
-    A "poly" prim with vertices on both sides of ``NEAR`` (camera depth ``z`` per point)
-    gets the Sutherland-Hodgman clip of its outline against the plane: the vertices in
-    front, and where an edge crosses, the crossing point (camera depth is affine in world
-    coordinates, so the world-space interpolation lands on the plane). The new points are
-    appended to ``points``; other prims and the existing indices are unchanged. Without
-    this, a large face with one corner behind the camera (a rock overhang the camera looks
-    up under) was dropped whole on the frames where that corner crossed, and the rock
-    flickered out of the picture.
+    ``z`` is the camera depth of each point. A "poly" with vertices on both sides of
+    ``NEAR`` gets the Sutherland-Hodgman clip of its outline against the plane (the
+    vertices in front and, where an edge crosses, the crossing point); a "cap" has its end
+    behind moved to the crossing, its radius interpolated; a "rail" is cut into its runs in
+    front, each ended at its crossings. Camera depth is affine in world coordinates, so the
+    world-space interpolation lands on the plane. New points are appended to ``points``
+    (existing indices stay valid), a rail's further runs are appended to the prims.
+    Without this, a primitive with one point behind the camera was dropped whole: a large
+    face (a rock overhang the camera looks up under) or a dive line's segment vanished
+    from the frames where its near end crossed, and flickered in the kick band.
     """
     extra: list[np.ndarray] = []
     out = list(prims)
     n0 = len(points)
+
+    def cross(a: int, b: int) -> tuple[int, float]:
+        t = (NEAR - float(z[a])) / (float(z[b]) - float(z[a]))
+        extra.append(points[a] + t * (points[b] - points[a]))
+        return n0 + len(extra) - 1, t
+
     for j, p in enumerate(prims):
-        if p.kind != "poly":
+        if p.kind == "ball" or len(p.idx) < 2:
             continue
-        zz = z[list(p.idx)]
-        if not (zz.min() < NEAR <= zz.max()):
+        front = z[list(p.idx)] >= NEAR
+        if front.all() or not front.any():
             continue
-        ids: list[int] = []
-        m = len(p.idx)
-        for k in range(m):
-            a, b = p.idx[k], p.idx[(k + 1) % m]
-            za, zb = float(z[a]), float(z[b])
-            if za >= NEAR:
-                ids.append(a)
-            if (za >= NEAR) != (zb >= NEAR):
-                t = (NEAR - za) / (zb - za)
-                extra.append(points[a] + t * (points[b] - points[a]))
-                ids.append(n0 + len(extra) - 1)
-        out[j] = p._replace(idx=tuple(ids))
+        if p.kind == "cap":
+            a, b = p.idx
+            ra, rb = p.radius
+            if front[0]:
+                c, t = cross(a, b)
+                out[j] = p._replace(idx=(a, c), radius=(ra, ra + t * (rb - ra)))
+            else:
+                c, t = cross(b, a)
+                out[j] = p._replace(idx=(c, b), radius=(rb + t * (ra - rb), rb))
+        elif p.kind == "poly":
+            ids: list[int] = []
+            m = len(p.idx)
+            for k in range(m):
+                a, b = p.idx[k], p.idx[(k + 1) % m]
+                if front[k]:
+                    ids.append(a)
+                if front[k] != front[(k + 1) % m]:
+                    ids.append(cross(a, b)[0])
+            out[j] = p._replace(idx=tuple(ids))
+        else:                                          # rail: its runs in front
+            runs: list[list[int]] = []
+            run: list[int] = []
+            for k, a in enumerate(p.idx):
+                if k and front[k] != front[k - 1]:
+                    c = cross(p.idx[k - 1], a)[0] if front[k - 1] else cross(a, p.idx[k - 1])[0]
+                    run.append(c)
+                    if not front[k]:
+                        runs.append(run)
+                        run = []
+                if front[k]:
+                    run.append(a)
+            if run:
+                runs.append(run)                      # each run: >= 1 vertex + a crossing
+            out[j] = p._replace(idx=tuple(runs[0]))
+            out.extend(p._replace(idx=tuple(r)) for r in runs[1:])
     if not extra:
         return points, prims
     return np.concatenate([points, np.asarray(extra)]), out
