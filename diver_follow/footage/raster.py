@@ -57,6 +57,8 @@ def clip_near(points: np.ndarray, z: np.ndarray, prims: list) -> tuple[np.ndarra
     face (a rock overhang the camera looks up under) or a dive line's segment vanished
     from the frames where its near end crossed, and flickered in the kick band.
     """
+    if not len(z) or float(z.min()) >= NEAR:          # the common case: all in front
+        return points, prims
     extra: list[np.ndarray] = []
     out = list(prims)
     n0 = len(points)
