@@ -629,3 +629,11 @@ def test_a_face_crossing_the_near_plane_is_drawn():
         (iy0, iy1, ix0, ix1), src = clip_sprite(sp, 160, 120)
         return int((sp.alpha8[src] > 128).sum())
     assert covered(crossing) == covered(whole) > 0
+
+
+def test_the_backlit_scenes_near_rock_stays_in_every_frame():
+    """The scene whose rock vanished: with faces dropped at the near plane, frames 1 and 2
+    of seed 2 lost the rock that fills the left of the view."""
+    for f in render_scene("backlit_finned", seed=2, fps=10.0, duration=0.5):
+        grey = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
+        assert grey[197:204, 37:44].mean() < 60, f"frame {f.index}: the rock is missing"
