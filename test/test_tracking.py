@@ -250,6 +250,38 @@ def test_signature_similarity():
     assert sig.similarity(c, 0.3) > 0.8
     assert math.isnan(sig.similarity(Candidate(0, 0, 1.0), 0.3))
 
+    # the signature's own grid passed as another array of equal values: no resampling
+    fresh = sig.similarity(Candidate(0, 0, 1.0, 1, (1, 0), 1.2, spectrum(1.2), FREQS.copy()),
+                           0.3)
+    assert fresh == pytest.approx(sig.similarity(
+        Candidate(0, 0, 1.0, 1, (1, 0), 1.2, spectrum(1.2), FREQS), 0.3), abs=0.0)
+
+
+def test_similarity_is_computed_only_where_it_counts(monkeypatch):
+    """A tracking track asks for the similarity of the candidates inside its gate only (a
+    candidate outside it is skipped whatever it is like); a lost track asks for every
+    candidate's, since one outside the gate may re-acquire it."""
+    cfg = cfg_with()
+    tr = DiverTracker(cfg, SIZE)
+    t = acquire(tr, kick=1.2, frames=15)
+    asked = []
+    real = Signature.similarity
+
+    def spy(self, c, sigma):
+        asked.append((c.x, c.y))
+        return real(self, c, sigma)
+
+    monkeypatch.setattr(Signature, "similarity", spy)
+    rng = np.random.default_rng(5)
+    near, far = cand((322.0, 241.0), rng=rng, noise=0.0), cand((40.0, 40.0), rng=rng, noise=0.0)
+    assert tr.step(t + DT, [far, near]).state == "tracking"
+    assert asked == [(near.x, near.y)]
+    t += DT + cfg.lost_timeout + 0.2
+    assert tr.step(t, []).state == "lost"
+    asked.clear()
+    e = tr.step(t + DT, [cand((40.0, 40.0), kick=1.2, rng=rng, noise=0.0)])
+    assert asked == [(40.0, 40.0)] and e.state == "tracking"
+
 
 # --------------------------------------------------------------------------------------
 # tracking on generated trajectories

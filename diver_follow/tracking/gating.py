@@ -59,10 +59,13 @@ def select(tr: Track, cands: list[Candidate], cfg: TrackerConfig) -> Selection:
     for c in cands:
         R = meas_cov(cfg, c.score, best_score)
         d2 = mahalanobis2(zp, Pz + R, c)
-        sim = tr.signature.similarity(c, cfg.kick_sigma_hz) if mature else math.nan
-        if d2 <= cfg.gate_chi2 and not tr.lost:
+        gated = d2 <= cfg.gate_chi2
+        if gated and not tr.lost:
             out.claimed.add(id(c))
-        if not d2 <= cfg.gate_chi2:
+        # the similarity counts only inside the gate, or outside it for a lost track
+        sim = (tr.signature.similarity(c, cfg.kick_sigma_hz)
+               if mature and (gated or tr.lost) else math.nan)
+        if not gated:
             out.gated_out += 1
             if tr.lost and math.isfinite(sim) and sim >= cfg.reacquire_min_similarity:
                 if out.reacquire is None or (sim, c.score) > (reacq_sim, out.reacquire.score):

@@ -49,6 +49,8 @@ class Signature:
             return spec
         if c.freqs is not None and self.freqs is not None:
             f = np.asarray(c.freqs, dtype=float).ravel()
+            if f.shape == spec.shape and np.array_equal(f, self.freqs):
+                return spec           # the signature's own grid (the usual case)
             if f.shape == spec.shape and np.all(np.isfinite(f)) and np.all(np.diff(f) > 0):
                 if f.shape != self.freqs.shape or not np.allclose(f, self.freqs):
                     spec = _normalised(np.interp(self.freqs, f, spec, left=0.0, right=0.0))
