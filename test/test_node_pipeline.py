@@ -135,3 +135,24 @@ def test_tracker_publish_rate_is_live(ros_context, executor):
     assert r.successful and abs(rig.trk.timer.timer_period_ns - 2e8) < 1
     r = rig.trk.set_parameters([Parameter("publish_rate", value=0.0)])[0]
     assert not r.successful and "publish_rate" in r.reason
+
+
+def test_tracker_timer_sleeps_while_spectra_flow(ros_context, executor, spin):
+    """The predict-only timer restarts on every spectra message: while they come faster
+    than publish_rate it never fires (each executor wake-up costs CPU), and once they stop
+    it keeps the estimate coming."""
+    rig = Rig(ros_context, executor, tracker_params={"publish_rate": 2.0})
+    seen = []                      # spectra received when the timer fired
+    rig.trk._on_timer = lambda: seen.append(rig.trk.spectra_in)
+    r = rig.trk.set_parameters([Parameter("publish_rate", value=1.0)])[0]  # 1 s period
+    assert r.successful
+    assert spin(executor, lambda: rig.img_pub.get_subscription_count() > 0, 5)
+    for k in range(90):            # about 30 ms apart, spectra from the 20th frame on
+        rig.send(k)
+        spin(executor, lambda: False, 0.03)
+    assert spin(executor, lambda: rig.det.frames_done >= 60, 20)
+    assert spin(executor, lambda: rig.trk.spectra_in == rig.det.frames_done, 5)
+    n = rig.trk.spectra_in
+    assert spin(executor, lambda: seen and seen[-1] == n, 3), seen
+    # no tick between the first and the last spectra message
+    assert all(v == 0 or v == n for v in seen), seen
