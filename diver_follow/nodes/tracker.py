@@ -13,12 +13,12 @@ A timer at ``publish_rate`` keeps the estimate and its state coming when spectra
 it runs predict-only steps, so silence turns the state to coasting, lost and then
 searching within the configured timeouts (the state on ``diver/track`` is
 ``tracking.reported_state``). Every spectra message restarts it, so while they come more
-often than ``publish_rate`` it does not wake the executor at all. The timer works in the spectra's stamp timeline through
-``stamps.StampClock`` (the clock model the servo uses too: the node's clock plus the
-offset of the least-delayed recent spectra, never decreasing), so it agrees with bag
-stamps whether or not ``use_sim_time`` is set. Stamp outliers are dropped by the core
-(``stamps.StampGuard``); repeated log lines are rate limited with a count of what was
-held back, numerical warnings go to the log.
+often than ``publish_rate`` it does not wake the executor at all. The timer works in
+the spectra's stamp timeline through ``stamps.StampClock`` (the clock model the servo
+uses too: the node's clock plus the offset of the least-delayed recent spectra, never
+decreasing), so it agrees with bag stamps whether or not ``use_sim_time`` is set. Stamp
+outliers are dropped by the core (``stamps.StampGuard``); repeated log lines are rate
+limited with a count of what was held back, numerical warnings go to the log.
 """
 
 from __future__ import annotations
