@@ -190,3 +190,25 @@ def test_nested_yaml_keys_load_and_are_checked_at_start_up(ros_context, tmp_path
         assert n.ctl.config == default_config()
     finally:
         n.destroy_node()
+
+
+def test_timer_sleeps_while_estimates_flow_and_takes_over_when_they_stop(
+        ros_context, executor, spin, monkeypatch):
+    """Every answered estimate restarts the servo's timer: with estimates 50 ms apart and a
+    5 Hz timer it never ticks, so each command is an estimate's answer; once they stop it
+    ticks within a period and the watchdog ramps the command to zero."""
+    ticks = []
+    real = ServoNode._on_timer
+
+    def spy(self):
+        ticks.append(self.loop.estimate.stamp if self.loop.estimate is not None else None)
+        real(self)
+
+    monkeypatch.setattr(ServoNode, "_on_timer", spy)
+    h = Harness(ros_context, executor, extra={"rate": 5.0})
+    t0 = h.feed(spin, n=30)                     # 1.5 s of estimates
+    last = t0 + 0.05 * 29
+    during = [s for s in ticks if s is not None and s < last - 1e-9]
+    assert not during, during                    # no tick between two estimates
+    assert spin(executor, lambda: any(s == last for s in ticks), 1.0), ticks
+    assert spin(executor, lambda: abs(h.yaw(h.cmds[-1])) == 0.0, 2.0)

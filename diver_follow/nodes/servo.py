@@ -6,7 +6,8 @@ position, velocity, image size, range proxy). Publishes ``cmd_thrust``
 ``torque.y`` pitch, ``torque.z`` yaw (signs and the vertical axis set by parameters).
 
 - Each new estimate is answered at once (the command carries the estimate's stamp); a
-  timer at ``rate`` keeps commands coming and runs the watchdog.
+  timer at ``rate``, restarted by every answered estimate, keeps commands coming and runs
+  the watchdog when they stop (never more than one period without a command).
 - Watchdog (``control.ServoController``, the rule lives in the core): when the track is
   not ``tracking`` (``coasting`` counts as lost), or its last measurement is older than
   ``stale_timeout``, commands ramp to zero within ``ramp_down_time`` and stay zero; the
@@ -113,6 +114,9 @@ class ServoNode(Node):
             self.log.log("info", "jump", "track stamps jumped for several messages (bag "
                          "loop?): servo reset")
         if cmd is not None:
+            # the timer restarts: it runs one period after the newest estimate, so while
+            # estimates come more often than ``rate`` it does not wake the executor
+            self.timer.reset()
             self._publish(cmd, frame_stamp=msg.header.stamp)
 
     def _on_timer(self):
