@@ -122,7 +122,7 @@ class TrackerNode(Node):
         self.clock.observe(spectra.stamp, arrival)
         self._last_arrival = arrival
         # the predict-only timer restarts: while spectra come faster than publish_rate it
-        # never fires (each wake-up of the executor costs ~1.5 ms of CPU in rclpy here)
+        # never fires (each wake-up of the executor costs about 1 ms of CPU in rclpy here)
         self.timer.reset()
         self._publish(est, msg.header)
 
