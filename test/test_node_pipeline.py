@@ -151,7 +151,12 @@ def test_tracker_timer_sleeps_while_spectra_flow(ros_context, executor, spin):
         rig.send(k)
         spin(executor, lambda: False, 0.03)
     assert spin(executor, lambda: rig.det.frames_done >= 60, 20)
-    assert spin(executor, lambda: rig.trk.spectra_in == rig.det.frames_done, 5)
+
+    def settled():             # the detector idle, its queue empty, every result taken
+        with rig.det._cv:
+            idle = not rig.det._busy and not rig.det._queue
+        return idle and rig.trk.spectra_in == rig.det.frames_done
+    assert spin(executor, settled, 10)
     n = rig.trk.spectra_in
     assert spin(executor, lambda: seen and seen[-1] == n, 3), seen
     # no tick between the first and the last spectra message

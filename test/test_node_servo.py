@@ -195,7 +195,7 @@ def test_nested_yaml_keys_load_and_are_checked_at_start_up(ros_context, tmp_path
 def test_timer_sleeps_while_estimates_flow_and_takes_over_when_they_stop(
         ros_context, executor, spin, monkeypatch):
     """Every answered estimate restarts the servo's timer: with estimates 50 ms apart and a
-    5 Hz timer it never ticks, so each command is an estimate's answer; once they stop it
+    2 Hz timer it never ticks, so each command is an estimate's answer; once they stop it
     ticks within a period and the watchdog ramps the command to zero."""
     ticks = []
     real = ServoNode._on_timer
@@ -205,10 +205,12 @@ def test_timer_sleeps_while_estimates_flow_and_takes_over_when_they_stop(
         real(self)
 
     monkeypatch.setattr(ServoNode, "_on_timer", spy)
-    h = Harness(ros_context, executor, extra={"rate": 5.0})
-    t0 = h.feed(spin, n=30)                     # 1.5 s of estimates
-    last = t0 + 0.05 * 29
+    h = Harness(ros_context, executor, extra={"rate": 2.0, "stale_timeout": 1.0})
+    t0 = h.feed(spin, n=24)                     # 1.2 s of estimates
+    last = t0 + 0.05 * 23
+    assert abs(h.yaw(h.cmds[-1])) > 0.01        # still steering: the estimates are fresh
     during = [s for s in ticks if s is not None and s < last - 1e-9]
     assert not during, during                    # no tick between two estimates
-    assert spin(executor, lambda: any(s == last for s in ticks), 1.0), ticks
-    assert spin(executor, lambda: abs(h.yaw(h.cmds[-1])) == 0.0, 2.0)
+    assert spin(executor, lambda: any(s == last for s in ticks), 1.5), ticks
+    # the ticks alone (no estimate since) bring it to zero: stale 1 s, ramp 0.2 s
+    assert spin(executor, lambda: abs(h.yaw(h.cmds[-1])) == 0.0, 3.0)

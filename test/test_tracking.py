@@ -250,11 +250,13 @@ def test_signature_similarity():
     assert sig.similarity(c, 0.3) > 0.8
     assert math.isnan(sig.similarity(Candidate(0, 0, 1.0), 0.3))
 
-    # the signature's own grid passed as another array of equal values: no resampling
-    fresh = sig.similarity(Candidate(0, 0, 1.0, 1, (1, 0), 1.2, spectrum(1.2), FREQS.copy()),
-                           0.3)
-    assert fresh == pytest.approx(sig.similarity(
-        Candidate(0, 0, 1.0, 1, (1, 0), 1.2, spectrum(1.2), FREQS), 0.3), abs=0.0)
+    # the signature's own grid (an equal array: the fast path) scores exactly as a grid
+    # within rounding of it (the tolerant comparison), neither resampled
+    own = sig.similarity(Candidate(0, 0, 1.0, 1, (1, 0), 1.2, spectrum(1.2), FREQS.copy()),
+                         0.3)
+    near = sig.similarity(Candidate(0, 0, 1.0, 1, (1, 0), 1.2, spectrum(1.2), FREQS + 1e-12),
+                          0.3)
+    assert own == near and own > 0.8
 
 
 def test_similarity_is_computed_only_where_it_counts(monkeypatch):
@@ -279,7 +281,9 @@ def test_similarity_is_computed_only_where_it_counts(monkeypatch):
     t += DT + cfg.lost_timeout + 0.2
     assert tr.step(t, []).state == "lost"
     asked.clear()
+    out = tr.stats["gated_out"]
     e = tr.step(t + DT, [cand((40.0, 40.0), kick=1.2, rng=rng, noise=0.0)])
+    assert tr.stats["gated_out"] == out + 1      # outside the lost track's gate
     assert asked == [(40.0, 40.0)] and e.state == "tracking"
 
 

@@ -7,7 +7,7 @@ position, velocity, image size, range proxy). Publishes ``cmd_thrust``
 
 - Each new estimate is answered at once (the command carries the estimate's stamp); a
   timer at ``rate``, restarted by every answered estimate, keeps commands coming and runs
-  the watchdog when they stop (never more than one period without a command).
+  the watchdog when they stop (one period after the last answered estimate).
 - Watchdog (``control.ServoController``, the rule lives in the core): when the track is
   not ``tracking`` (``coasting`` counts as lost), or its last measurement is older than
   ``stale_timeout``, commands ramp to zero within ``ramp_down_time`` and stay zero; the
@@ -115,7 +115,7 @@ class ServoNode(Node):
                          "loop?): servo reset")
         if cmd is not None:
             # the timer restarts: it runs one period after the newest estimate, so while
-            # estimates come more often than ``rate`` it does not wake the executor
+            # estimates come more often than ``rate`` it never fires
             self.timer.reset()
             self._publish(cmd, frame_stamp=msg.header.stamp)
 

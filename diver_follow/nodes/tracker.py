@@ -12,8 +12,8 @@ Subscribes ``diver/spectra``. Each spectra message is one predict + update of th
 A timer at ``publish_rate`` keeps the estimate and its state coming when spectra stop:
 it runs predict-only steps, so silence turns the state to coasting, lost and then
 searching within the configured timeouts (the state on ``diver/track`` is
-``tracking.reported_state``). Every spectra message restarts it, so while they come more
-often than ``publish_rate`` it does not wake the executor at all. The timer works in
+``tracking.reported_state``). Every spectra message it answers restarts it, so while they
+come more often than ``publish_rate`` it never fires. The timer works in
 the spectra's stamp timeline through ``stamps.StampClock`` (the clock model the servo
 uses too: the node's clock plus the offset of the least-delayed recent spectra, never
 decreasing), so it agrees with bag stamps whether or not ``use_sim_time`` is set. Stamp
@@ -122,7 +122,8 @@ class TrackerNode(Node):
         self.clock.observe(spectra.stamp, arrival)
         self._last_arrival = arrival
         # the predict-only timer restarts: while spectra come faster than publish_rate it
-        # never fires (each wake-up of the executor costs about 1 ms of CPU in rclpy here)
+        # never fires (a firing costs rclpy's executor a pass and a callback, about 1 ms of
+        # CPU here; the reset itself costs one empty pass, rcl's reset waking the wait set)
         self.timer.reset()
         self._publish(est, msg.header)
 
