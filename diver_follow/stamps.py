@@ -11,12 +11,14 @@
 
 ``StampClock``
     The one clock model for "how old is an estimate": maps the local clock (the node's
-    ``now``, any time base, s) into the stamp timeline. Each accepted message gives a
-    sample ``stamp - arrival``; the offset is the largest sample of the last ``window``
-    seconds (the least-delayed message), so ``now(clock) = clock + offset`` is never
-    earlier than a stamp that has arrived and a late-but-in-order message is simply older
-    (its age includes its extra delay). ``now()`` never decreases between resets, so a
-    consumer stepping on it never sees time run backwards from arrival jitter.
+    ``now``, any time base, s) into the stamp timeline. Each accepted message with a stamp
+    newer than any before gives a sample ``stamp - arrival`` (a repeated stamp gives none,
+    so an upstream re-sending one message grows old); the offset is the largest sample of
+    the last ``window`` seconds (the least-delayed message), so ``now(clock) = clock +
+    offset`` is never earlier than a stamp that has arrived and a late-but-in-order
+    message is simply older (its age includes its extra delay). ``now()`` never decreases
+    between resets, so a consumer stepping on it never sees time run backwards from
+    arrival jitter.
 
 ``StampTimeline``
     A guard and a clock together, what a node holds for its input stream.
@@ -148,15 +150,23 @@ class StampClock:
     def reset(self) -> None:
         self._samples: deque[tuple[float, float]] = deque()  # (arrival, stamp - arrival)
         self._last_now: float | None = None
+        self._newest: float | None = None    # the newest stamp observed
 
     @property
     def started(self) -> bool:
         return bool(self._samples)
 
     def observe(self, stamp: float, arrival: float) -> None:
-        """A message stamped ``stamp`` arrived at local time ``arrival`` (both s)."""
+        """A message stamped ``stamp`` arrived at local time ``arrival`` (both s). A stamp
+        no newer than one already observed is not a sample: a message sent again (or one
+        that repeats its stamp) says nothing about the delay, and a stream of repeats
+        would otherwise replace the real samples as the window moves on and hold ``now``
+        within a window of the frozen stamp, so that it never looked old."""
         if not (math.isfinite(stamp) and math.isfinite(arrival)):
             return
+        if self._newest is not None and stamp <= self._newest:
+            return
+        self._newest = stamp
         s = self._samples
         sample = stamp - arrival
         while s and s[-1][1] <= sample:  # a monotone deque: the max is at the left

@@ -784,6 +784,26 @@ def test_coasting_counts_as_lost_and_a_stale_measurement_is_stale():
     assert run[-1][1].mode == "lost" and run[-1][1].yaw == 0.0
 
 
+@pytest.mark.parametrize("stale_timeout", [0.5, 3.0, 8.0])
+def test_a_frozen_stamp_goes_stale_whatever_the_stale_timeout(stale_timeout):
+    """An upstream that keeps re-sending one estimate (the same stamp, 10 Hz) is stale once
+    stale_timeout has passed since that stamp, however long the timeout: the repeats carry
+    no new time, so they must not pull the clock back towards the frozen stamp (once they
+    did, after the clock's 2 s window, and with a timeout of 2 s or more the servo kept
+    thrusting on a frozen track for ever)."""
+    loop = ServoLoop(default_config(enabled_at_start=True, stale_timeout=stale_timeout,
+                                    yaw=dict(rate_limit=0.0)))
+    seq = [(1000.0 + 0.1 * k, 5.0 + 0.1 * k + 0.02) for k in range(20)]
+    seq += [(1000.0 + 0.1 * 19, 5.0 + 0.1 * k + 0.02) for k in range(20, 200)]  # frozen
+    run = run_loop(loop, seq, x=0.7 * W)
+    by_arrival = [(a, c) for (_, a), (_, _, c) in zip(seq, [r for r in run if r[0] == "est"])]
+    late = [c for a, c in by_arrival if a > 5.0 + 1.9 + stale_timeout + 1.0 + 0.3]  # ramp 1 s
+    assert late and all(c is not None and c.yaw == 0.0 for c in late), \
+        sorted({(c.mode, c.yaw) for c in late if c is not None})
+    early = [c for a, c in by_arrival if 5.0 + 1.9 < a < 5.0 + 1.9 + stale_timeout - 0.2]
+    assert early and all(c.yaw != 0.0 for c in early)    # fresh until then: still steering
+
+
 @pytest.mark.parametrize("proxy", [0.0, -0.2, -INF, INF, math.nan])
 def test_non_physical_range_proxy_commands_no_surge(proxy):
     """Issue 17.6: range_proxy <= 0 (or non-finite) is never a reason to thrust forward."""

@@ -49,6 +49,19 @@ def test_clock_maps_the_local_clock_monotonically_through_the_least_delayed_mess
     assert min(ages) >= 0.0 and max(ages) <= 0.1 + 1e-9
 
 
+def test_a_repeated_stamp_is_no_sample_so_a_frozen_stream_grows_old():
+    """A message sent again (same stamp, later) says nothing about the delay: with only
+    repeats after 1000.0, its age grows with the local clock past the 2 s window, and a
+    new stamp afterwards is mapped as before."""
+    c = StampClock(window=2.0)
+    c.observe(1000.0, 5.02)
+    for k in range(1, 100):          # 10 s of repeats at 10 Hz
+        c.observe(1000.0, 5.02 + 0.1 * k)
+    assert c.age(1000.0, 5.02 + 9.9) == pytest.approx(9.9)
+    c.observe(1010.0, 15.05)         # the stream moves on: the window's one sample again
+    assert c.age(1010.0, 15.15) == pytest.approx(0.1)
+
+
 def test_timeline_restarts_the_clock_on_a_jump_only():
     tl = StampTimeline(max_forward=10.0)
     for k in range(5):
