@@ -18,7 +18,7 @@ from .servo_config import AXES, ServoConfig, default_config
 
 __all__ = ["MIN_DT", "MODES", "Command", "ServoController"]
 
-MODES = ("disabled", "active", "stale", "lost", "ramping_down")
+MODES = ("disabled", "active", "stale", "lost", "ramping_down", "stopped")
 
 # Plausibility bounds on what the servo feeds its PIDs. A normalised image coordinate
 # beyond +-MAX_IMAGE_COORD (the target more than 5 image widths off centre), a rate beyond
@@ -152,7 +152,8 @@ class ServoController:
 
     ``Command.mode``: "disabled"; "active" (track good, at least one axis live);
     "ramping_down" (lost or stale, some output not yet zero); then "stale" or "lost"
-    (all outputs exactly 0.0).
+    (all outputs exactly 0.0). "stopped": the servo node's last command on its way
+    down (all zero).
     """
 
     def __init__(self, cfg: ServoConfig | None = None) -> None:

@@ -834,3 +834,72 @@ def test_a_sustained_jump_resets_the_servo_once():
     assert est_out[:JUMP_CONFIRM - 1] == [None] * (JUMP_CONFIRM - 1)
     assert all(c is not None and c.mode == "active" for c in est_out[JUMP_CONFIRM:])
     assert loop.counts()["stamp_jumps"] == 1 and loop.ctl.clock_resets == 0
+
+
+def test_a_clock_that_goes_back_zeroes_at_once():
+    """The node's clock stepping back (an NTP step, a bag looped with --clock) voids the
+    mapping from it into the stamp timeline: the next tick answers zeros and the servo
+    starts afresh. (Before, a tick on a clock behind the last arrival returned None until
+    the clock caught up, so nothing was sent and the last command stood.)"""
+    loop = ServoLoop(default_config(enabled_at_start=True, yaw=dict(rate_limit=0.0)))
+    run = run_loop(loop, [(1000.0 + 0.1 * k, 5.0 + 0.1 * k) for k in range(20)])
+    assert run[-1][2].yaw != 0.0 and run[-1][2].mode == "active"
+    c = loop.on_tick(5.0 + 1.9 - 60.0)
+    assert c is not None and c.yaw == 0.0 and c.mode == "stale"
+    assert loop.counts()["clock_jumps_back"] == 1
+    assert loop.estimate is None
+    later = [loop.on_tick(5.0 + 1.9 - 60.0 + 0.05 * k) for k in range(1, 40)]
+    assert all(c is not None and c.yaw == 0.0 for c in later)
+    # a new track after the jump is used as a new start
+    c = loop.on_estimate(est(2000.0, x=0.7 * W), 5.0 + 1.9 - 58.0)
+    assert c is not None and c.mode == "active" and c.yaw != 0.0
+    assert loop.counts()["clock_jumps_back"] == 1
+
+
+@pytest.mark.parametrize("repeat", [True, False])
+def test_a_clock_that_stands_still_is_backed_by_the_steady_clock(repeat):
+    """use_sim_time with no (or a paused) /clock: the node's clock stands still, its
+    timer never fires and nothing ages. The steady backstop zeroes the command
+    stale_timeout + ramp_down_time after the last new track, whether the upstream stops
+    or keeps re-sending one track, and a re-sent track after that stays unused; a newer
+    track brings the servo back."""
+    cfg = default_config(enabled_at_start=True, yaw=dict(rate_limit=0.0))
+    loop = ServoLoop(cfg)
+    clock = 0.0          # sim time before any /clock: always 0
+    steady = 100.0
+    for k in range(20):
+        c = loop.on_estimate(est(1000.0 + 0.1 * k, x=0.7 * W), clock)
+        assert loop.on_steady_tick(steady, clock) is None
+        steady += 0.1
+    assert c.yaw != 0.0 and c.mode == "active"
+    out = []
+    for k in range(60):       # 6 s of steady time: the upstream re-sends or is silent
+        if repeat:
+            c = loop.on_estimate(est(1000.0 + 1.9, x=0.7 * W), clock)
+            out.append((steady, "est", c))
+        out.append((steady, "steady", loop.on_steady_tick(steady, clock)))
+        steady += 0.1
+    deadline = 100.0 + 1.9 + cfg.stale_timeout + cfg.ramp_down_time + 0.1
+    late = [c for s, _, c in out if s > deadline + 0.15]
+    assert late and all(c is not None and c.yaw == 0.0 and c.surge == 0.0 for c in late), \
+        sorted({(c.mode, c.yaw) for c in late if c is not None})
+    early = [c for s, kind, c in out if kind == "steady" and s < deadline - 0.15]
+    assert early and all(c is None for c in early)    # the backstop waits its time
+    assert loop.counts()["clock_stalls"] == 1
+    c = loop.on_estimate(est(1000.0 + 2.0, x=0.7 * W), clock)
+    assert c.mode == "active" and c.yaw != 0.0
+
+
+def test_the_steady_backstop_is_silent_while_the_clock_runs():
+    """With a clock that runs, at any rate (a bag replayed at a tenth of real time), the
+    steady backstop never answers: the clock's own timer keeps the watchdog."""
+    loop = ServoLoop(default_config(enabled_at_start=True, yaw=dict(rate_limit=0.0)))
+    steady = 0.0
+    for k in range(300):          # estimates 0.1 s apart in stamps and sim time, 1 s steady
+        clock = 0.1 * k
+        loop.on_estimate(est(1000.0 + 0.1 * k, x=0.7 * W), clock + 0.01)
+        for j in range(4):
+            assert loop.on_steady_tick(steady + 0.25 * j, clock + 0.01 + 0.02 * j) is None
+        steady += 1.0
+    assert loop.counts()["clock_stalls"] == 0
+

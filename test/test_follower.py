@@ -72,10 +72,24 @@ def test_follower_turns_camera_frames_into_thrust_in_one_process(tmp_path, ros_c
         answered = {round(c.header.stamp.sec + c.header.stamp.nanosec * 1e-9, 3)
                     for c in active}
         assert answered & stamps, (sorted(answered)[:5], sorted(stamps)[:5])
+        # the stop: the last command the servo sends on its way down is zeros, so a
+        # thruster driver that holds its last setpoint is not left turning
+        n = len(cmds)
+        proc.send_signal(signal.SIGINT)
+        end = time.monotonic() + 30.0
+        while proc.poll() is None and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        for _ in range(10):
+            executor.spin_once(timeout_sec=0.02)
+        last = cmds[-1]
+        assert len(cmds) > n and (last.wrench.force.x, last.wrench.force.z,
+                                  last.wrench.torque.y, last.wrench.torque.z) == (0, 0, 0, 0), \
+            (len(cmds) - n, last.wrench)
     finally:
         executor.remove_node(io)
         io.destroy_node()
-        proc.send_signal(signal.SIGINT)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
         try:
             out, err = proc.communicate(timeout=30)
         except subprocess.TimeoutExpired:

@@ -214,3 +214,69 @@ def test_timer_sleeps_while_estimates_flow_and_takes_over_when_they_stop(
     assert spin(executor, lambda: any(s == last for s in ticks), 1.5), ticks
     # the ticks alone (no estimate since) bring it to zero: stale 1 s, ramp 0.2 s
     assert spin(executor, lambda: abs(h.yaw(h.cmds[-1])) == 0.0, 3.0)
+
+
+def test_stop_sends_zeros_last(ros_context, executor, spin):
+    """``stop_work`` (what ``run_nodes`` calls on SIGINT/SIGTERM, and ``destroy_node``):
+    the timers stop and the last command is exact zeros, acknowledged by the subscriber."""
+    h = Harness(ros_context, executor)
+    h.feed(spin)
+    assert abs(h.yaw(h.cmds[-1])) > 0.01
+    n = len(h.cmds)
+    h.servo.stop_work()
+    spin(executor, lambda: len(h.cmds) > n, 2)
+    spin(executor, lambda: False, 0.2)          # and nothing after it
+    assert h.cmds[n:] and all(h.yaw(c) == 0.0 and c.wrench.force.x == 0.0
+                              for c in h.cmds[n:]), [h.yaw(c) for c in h.cmds[n:]]
+    assert h.servo.last_command.mode == "stopped"
+
+
+def test_a_clock_that_stands_still_still_zeroes(ros_context, executor, spin):
+    """``use_sim_time`` with no /clock: the node's time stays 0, its timer never fires
+    and nothing would age. An upstream that keeps re-sending one track then gets zeros
+    from the steady backstop within stale_timeout + ramp_down_time + STEADY_PERIOD."""
+    import time
+
+    from diver_follow.nodes.servo import STEADY_PERIOD
+
+    h = Harness(ros_context, executor, extra={"use_sim_time": True})
+    assert h.servo.get_clock().now().nanoseconds == 0
+    assert spin(executor, lambda: h.pub.get_subscription_count() > 0, 5)
+    for k in range(10):
+        h.pub.publish(track_msg(1000.0 + 0.05 * k))
+        spin(executor, lambda: False, 0.05)
+    assert abs(h.yaw(h.cmds[-1])) > 0.01
+    frozen_at = time.monotonic()
+    while time.monotonic() - frozen_at < 1.5:    # the same track again and again
+        h.pub.publish(track_msg(1000.0 + 0.05 * 9))
+        spin(executor, lambda: False, 0.05)
+    assert 0.3 + 0.2 + STEADY_PERIOD < 1.5 - 0.5   # the backstop's deadline, with margin
+    settled = h.cmds[-5:]
+    assert all(h.yaw(c) == 0.0 for c in settled), [h.yaw(c) for c in settled]
+    assert h.servo.loop.counts()["clock_stalls"] == 1
+
+
+def test_a_refused_atomic_set_changes_nothing(ros_context, executor):
+    """A parameter set that is refused in any part changes no part of it: the servo's
+    node table (frame_id) and its core table (gains) are checked together before either
+    is applied. (With one callback per table, rclpy ran the core's first: a valid yaw.kp
+    went live while the set, refused for frame_id, was reported failed.)"""
+    h = Harness(ros_context, executor)
+    kp0 = h.servo.ctl.config.yaw.kp
+    r = h.servo.set_parameters_atomically([Parameter("yaw.kp", value=kp0 + 0.3),
+                                           Parameter("frame_id", value=5)])
+    assert not r.successful and "frame_id" in r.reason
+    assert h.servo.ctl.config.yaw.kp == kp0 and h.servo.core_params.config.yaw.kp == kp0
+    assert h.servo.get_parameter("yaw.kp").value == kp0
+    # refused by the core after the node table's part passed: that part is put back
+    r = h.servo.set_parameters_atomically([Parameter("frame_id", value="odom"),
+                                           Parameter("yaw.u_min", value=0.5),
+                                           Parameter("yaw.u_max", value=0.1)])
+    assert not r.successful and r.reason
+    assert h.servo.node_params.config.frame_id == "base_link"
+    assert h.servo.get_parameter("frame_id").value == "base_link"
+    # and a good atomic set still lands whole
+    r = h.servo.set_parameters_atomically([Parameter("yaw.kp", value=kp0 + 0.3),
+                                           Parameter("frame_id", value="odom")])
+    assert r.successful
+    assert h.servo.ctl.config.yaw.kp == kp0 + 0.3 and h.servo.node_params.config.frame_id == "odom"

@@ -15,6 +15,11 @@ position, velocity, image size, range proxy). Publishes ``cmd_thrust``
 - A lone outlier stamp is dropped and counted; only a sustained jump (a bag loop) resets
   (``stamps.StampGuard``). Repeated log lines are rate limited with a count of what was
   held back. Diagnostics carry ``commands_zeroed_while_tracking`` (must stay 0).
+- The node's clock is a ROS clock (sim time under ``use_sim_time``); a second timer on
+  the steady clock (``STEADY_PERIOD``) is the backstop for one that stands still (no or a
+  paused ``/clock``: the first timer then never fires) or jumps back: zeros, see
+  ``ServoLoop.on_steady_tick``. On a stop (SIGINT/SIGTERM, ``stop_work``) the last
+  command sent is zeros.
 - ``~/enable`` (std_srvs/SetBool) enables/disables; disabled at start unless
   ``enabled_at_start``; while disabled it publishes exact zeros.
 - Gains are live: ``ros2 param set /servo yaw.kp 0.8`` (validated, no bump).
@@ -28,19 +33,26 @@ estimate is older, not a clock running backwards.
 from __future__ import annotations
 
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from std_srvs.srv import SetBool
 
 from diver_follow import wire
 from diver_follow.config_tables import SERVO_NODE_PARAMS, ServoNodeConfig
-from diver_follow.control import SERVO_PARAMS, Estimate, ServoConfig, ServoLoop
+from diver_follow.control import SERVO_PARAMS, Command, Estimate, ServoConfig, ServoLoop
 from diver_follow.loglimit import LogLimiter
 from diver_follow.nodes.common import (COMMAND_QOS, STREAM_QOS, diagnostic, header_at,
                                        log_emitter, now_sec, run_node, take_directly)
 from diver_follow.params import ParamBinding, warn_unknown_parameters
+
+#: period (s, steady clock) of the backstop for a node clock that stands still: the zeros
+#: come within stale_timeout + ramp_down_time + this of the last new track
+STEADY_PERIOD = 0.25
 
 
 class ServoNode(Node):
@@ -64,6 +76,9 @@ class ServoNode(Node):
         self._rate = self.core_params.config.rate
         self.timer = self.create_timer(1.0 / self._rate, self._on_timer)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        self.steady_timer = self.create_timer(STEADY_PERIOD, self._on_steady_timer,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._stopped = False
         self.get_logger().info(
             f"servo ready: {self.sub.topic_name} -> {self.pub.topic_name}, "
             f"{'ENABLED' if self.ctl.enabled else 'disabled'} "
@@ -124,6 +139,42 @@ class ServoNode(Node):
             cmd = self.loop.on_tick(now_sec(self))
         if cmd is not None:
             self._publish(cmd)
+
+    def _on_steady_timer(self):
+        with self.log.warnings_to_log("servo"):
+            stalls, jumps = self.loop.clock_stalls, self.loop.clock_jumps_back
+            cmd = self.loop.on_steady_tick(time.monotonic(), now_sec(self))
+        if self.loop.clock_stalls > stalls:
+            self.log.log("warning", "clock stall",
+                         f"no new track and the node's clock has not moved for "
+                         f"{self.ctl.config.stale_timeout + self.ctl.config.ramp_down_time:g}"
+                         " s of steady time (use_sim_time with no or a paused /clock?): "
+                         "commands zeroed until a newer track comes")
+        if self.loop.clock_jumps_back > jumps:
+            self.log.log("warning", "clock back",
+                         "the node's clock went back: servo reset, commands zeroed")
+        if cmd is not None:
+            self._publish(cmd)
+
+    def stop_work(self, timeout: float = 0.5) -> None:
+        """The stop: timers cancelled, zeros sent and waited for (up to ``timeout`` s for
+        the subscribers to acknowledge), so a thruster driver that holds its last setpoint
+        is left at zero. Idempotent; ``run_nodes`` calls it before the node leaves the
+        executor, ``destroy_node`` too."""
+        if self._stopped:
+            return
+        self._stopped = True
+        for t in (self.timer, self.steady_timer):
+            t.cancel()
+        try:
+            self._publish(Command.zero("stopped"))
+            self.pub.wait_for_all_acked(Duration(seconds=timeout))
+        except Exception as exc:  # noqa: BLE001 - a stop must finish; say what failed
+            self.get_logger().warning(f"could not send the stop's zero command: {exc}")
+
+    def destroy_node(self):
+        self.stop_work()
+        return super().destroy_node()
 
     def _publish(self, cmd, frame_stamp=None):
         vals = (cmd.surge, cmd.heave, cmd.pitch, cmd.yaw)
