@@ -17,7 +17,9 @@
   ValueError. A non-finite setpoint or measurement (or overflowing terms) changes no state,
   returns the last command and counts in ``bad_samples``.
 * ``set_gains`` is bumpless: a ``kp``/``kd`` change moves into the integral term (when
-  ``ki > 0``, within its clamp); a ``ki`` change does not move the output.
+  ``ki > 0``, within its clamp); a ``ki`` change does not move the output, except a change
+  to ``ki == 0``: that clears the integral term (a bump of its size), since with no
+  integral action nothing would ever unwind it and all-zero gains must give zero.
 
 Why these choices (and how the defaults were tuned): docs/servo.md.
 """
@@ -179,6 +181,8 @@ class PID:
         i = self._i
         if bumpless and self._has_sample and new.ki > 0.0:
             i += old_pd - (new_p + new_d)
+        if new.ki == 0.0:  # no integral action: a stored term would be a bias for ever
+            i = 0.0
         self._i = _clip(i, new.i_min, new.i_max)
         self._g = new
 

@@ -903,3 +903,25 @@ def test_the_steady_backstop_is_silent_while_the_clock_runs():
         steady += 1.0
     assert loop.counts()["clock_stalls"] == 0
 
+
+
+def test_zeroing_every_gain_zeroes_the_axis():
+    """An operator who sets kp, ki and kd to 0 (``ros2 param set``) gets 0 on that axis: a
+    change to ki == 0 clears the integral term, which nothing would unwind otherwise
+    (it once stayed at its last value, -0.28 here, for as long as the track lasted)."""
+    pid = PID(kp=0.5, ki=0.5, kd=0.1, antiwindup="none")
+    for _ in range(20):
+        pid.update(0.4, 0.0, 0.1)
+    assert pid.integral > 0.1
+    pid.set_gains(kp=0.0, ki=0.0, kd=0.0)
+    assert pid.integral == 0.0
+    assert [pid.update(0.4, 0.0, 0.1) for _ in range(5)][-1] == 0.0
+    # the same through the servo: every yaw gain to 0 while tracking
+    loop = ServoLoop(default_config(enabled_at_start=True, yaw=dict(rate_limit=0.0)))
+    run_loop(loop, [(1000.0 + 0.1 * k, 5.0 + 0.1 * k) for k in range(30)], x=0.9 * W)
+    assert loop.ctl.axis_pid("yaw").integral != 0.0
+    cfg = loop.ctl.config
+    loop.set_config(dataclasses.replace(cfg, yaw=dataclasses.replace(cfg.yaw, kp=0.0, ki=0.0,
+                                                                     kd=0.0)))
+    c = loop.on_estimate(est(1000.0 + 3.0, x=0.9 * W), 5.0 + 3.0)
+    assert c.mode == "active" and c.yaw == 0.0
