@@ -37,28 +37,51 @@ def candidates_from_spectra(spectra, limit: int = MAX_CANDIDATES) -> list[Candid
     return out
 
 
-def range_proxy_near(spectra, est, previous: float, radius_px: float = 80.0,
-                     smoothing: float = 0.2) -> float:
+class RangeProxy:
     """A quantity that grows as the diver comes closer, for the servo's surge axis.
 
     The paper (Fig. 8) notes that the low-band amplitude FALLS as the diver comes closer,
     so the proxy is the inverse square root of the kick-band energy of the candidate
-    nearest the estimate, low-pass filtered. NaN when there is no such candidate.
+    nearest the estimate (within ``radius_px``), low-pass filtered (``smoothing`` per
+    measurement). ``update(spectra, est)`` returns the filtered value when this step
+    measured it, else NaN: no candidate near a measured ("tracking", not coasting)
+    estimate, or no usable band energy. A value is never carried over a step that did not
+    measure it (the servo then holds surge and, after its ``stale_timeout``, ramps it
+    down); the filter forgets on any state but "tracking" (a lost track, a new diver).
     """
-    if not (math.isfinite(est.x) and math.isfinite(est.y)) or len(spectra.candidates) == 0:
-        return previous
-    idx = np.asarray(spectra.candidates, int)
-    d = np.hypot(spectra.centre[idx, 0] - est.x, spectra.centre[idx, 1] - est.y)
-    j = int(np.argmin(d))
-    if d[j] > radius_px:
-        return previous
-    energy = float(spectra.band_energy[idx[j]])
-    if not (math.isfinite(energy) and energy > 0):
-        return previous
-    value = 1.0 / math.sqrt(energy)
-    if not math.isfinite(previous):
-        return value
-    return (1 - smoothing) * previous + smoothing * value
+
+    def __init__(self, radius_px: float = 80.0, smoothing: float = 0.2) -> None:
+        self.radius_px = float(radius_px)
+        self.smoothing = float(smoothing)
+        self.reset()
+
+    def reset(self) -> None:
+        self._filtered = math.nan
+        self.value = math.nan
+
+    def update(self, spectra, est) -> float:
+        if getattr(est, "state", None) != "tracking":
+            self.reset()
+            return self.value
+        self.value = math.nan
+        if (getattr(est, "coasting", True) or not (math.isfinite(est.x)
+                                                   and math.isfinite(est.y))
+                or len(spectra.candidates) == 0):
+            return self.value
+        idx = np.asarray(spectra.candidates, int)
+        d = np.hypot(spectra.centre[idx, 0] - est.x, spectra.centre[idx, 1] - est.y)
+        j = int(np.argmin(d))
+        if d[j] > self.radius_px:
+            return self.value
+        energy = float(spectra.band_energy[idx[j]])
+        if not (math.isfinite(energy) and energy > 0):
+            return self.value
+        measured = 1.0 / math.sqrt(energy)
+        f = self._filtered
+        self._filtered = measured if not math.isfinite(f) else (
+            (1 - self.smoothing) * f + self.smoothing * measured)
+        self.value = self._filtered
+        return self.value
 
 
 def load_node_params(path: str | Path | None, node: str) -> dict[str, Any]:
@@ -111,7 +134,7 @@ class Pipeline:
         self.reference = load_reference(reference_file)
         self.detector = DirectionalDetector(self.detector_config, reference=self.reference)
         self.tracker = DiverTracker(self.tracker_config)
-        self.range_proxy = math.nan
+        self._range = RangeProxy()
 
     def step(self, luminance: np.ndarray, stamp: float) -> StepOutput:
         size = (int(luminance.shape[1]), int(luminance.shape[0]))
@@ -119,10 +142,9 @@ class Pipeline:
         if result is None:
             # Bootstrapping: the detector node publishes nothing yet, so the tracker node
             # sees nothing either; report the tracker's current (searching) estimate.
-            return StepOutput(stamp, None, self.tracker.predict_to(stamp), self.range_proxy)
+            return StepOutput(stamp, None, self.tracker.predict_to(stamp), math.nan)
         est = self.tracker.step(stamp, candidates_from_spectra(result), size)
-        self.range_proxy = range_proxy_near(result, est, self.range_proxy)
-        return StepOutput(stamp, result, est, self.range_proxy)
+        return StepOutput(stamp, result, est, self._range.update(result, est))
 
 
 def share_file(*parts) -> Path:

@@ -963,3 +963,36 @@ def test_candidates_outside_the_image_never_reach_the_filter():
         e = tr.step(t + k * DT, bad + [Candidate(320.0, 240.0, 1.0)])
         assert e.state == "tracking" and abs(e.x - 320.0) < 30.0
     assert tr.stats["invalid_candidates"] == 3 * 19 and tr.stats["resets"] == 0
+
+
+def test_the_range_proxy_is_never_carried_over_a_step_that_did_not_measure_it():
+    """The surge axis's range proxy (``pipeline.RangeProxy``): the filtered 1/sqrt(band
+    energy) of the candidate nearest a measured estimate, NaN on a step with no candidate
+    near it, while coasting, or with no usable energy, and forgotten when the track is
+    not "tracking". (It once kept the last value for ever: the surge PID stepped on a
+    frozen range while the diver came closer, and its own watchdog never fired.)"""
+    from types import SimpleNamespace as NS
+
+    from diver_follow.pipeline import RangeProxy
+
+    def spectra(*cands):      # (x, y, band energy) per candidate
+        return NS(candidates=list(range(len(cands))),
+                  centre=np.array([c[:2] for c in cands], float).reshape(-1, 2),
+                  band_energy=np.array([c[2] for c in cands], float))
+
+    def est(x=100.0, y=100.0, state="tracking", coasting=False):
+        return NS(x=x, y=y, state=state, coasting=coasting)
+
+    r = RangeProxy(radius_px=80.0, smoothing=0.5)
+    assert r.update(spectra((110.0, 100.0, 4.0)), est()) == pytest.approx(0.5)
+    assert r.update(spectra((110.0, 100.0, 1.0)), est()) == pytest.approx(0.75)  # filtered
+    assert math.isnan(r.update(spectra((300.0, 100.0, 1.0)), est()))           # none near
+    assert math.isnan(r.update(spectra(), est()))                               # none at all
+    assert math.isnan(r.update(spectra((100.0, 100.0, 1.0)), est(coasting=True)))
+    assert math.isnan(r.update(spectra((100.0, 100.0, 0.0)), est()))            # no energy
+    assert math.isnan(r.update(spectra((100.0, 100.0, math.nan)), est()))
+    # back on the same track: the filter resumes from where it was
+    assert r.update(spectra((100.0, 100.0, 1.0)), est()) == pytest.approx(0.875)
+    # a lost track forgets it: the next diver starts from its own range
+    assert math.isnan(r.update(spectra((100.0, 100.0, 1.0)), est(state="lost")))
+    assert r.update(spectra((100.0, 100.0, 16.0)), est()) == pytest.approx(0.25)

@@ -38,7 +38,7 @@ from diver_follow.loglimit import LogLimiter
 from diver_follow.nodes.common import (STREAM_QOS, diagnostic, header_at, log_emitter,
                                        now_sec, replace_timer, run_node, take_directly)
 from diver_follow.params import ParamBinding, warn_unknown_parameters
-from diver_follow.pipeline import candidates_from_spectra, range_proxy_near
+from diver_follow.pipeline import RangeProxy, candidates_from_spectra
 from diver_follow.stamps import StampClock
 from diver_follow.tracking import (TRACKER_PARAMS, DiverTracker, TrackerConfig,
                                    reported_state)
@@ -66,7 +66,7 @@ class TrackerNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._frame_id = self.node_params.config.frame_id
         self._image_size = (math.nan, math.nan)
-        self._range_proxy = math.nan
+        self._range = RangeProxy()
         self._last_arrival: float | None = None
         self._interval: float | None = None  # smoothed spectra arrival interval (s)
         self.spectra_in = 0
@@ -111,7 +111,7 @@ class TrackerNode(Node):
         if self.tracker.stats["stamp_outliers"] + self.tracker.stats["stale_frames"] > outliers:
             self._flush_warnings()
             return  # dropped by the stamp rule: nothing new to publish
-        self._range_proxy = range_proxy_near(spectra, est, self._range_proxy)
+        self._range.update(spectra, est)
         arrival = now_sec(self)
         if self.tracker.stats["stamp_jumps"] > jumps:
             self.clock.reset()
@@ -159,7 +159,8 @@ class TrackerNode(Node):
             "direction": est.direction, "coasting": est.coasting,
             "time_since_update": est.time_since_update,
             "image_w": self._image_size[0], "image_h": self._image_size[1],
-            "range_proxy": self._range_proxy,
+            # measured at this stamp or NaN (a timer's prediction measures nothing)
+            "range_proxy": math.nan if est.coasting else self._range.value,
         }
         track = wire.encode_track(values, state, header)
         self.track_pub.publish(track)
