@@ -315,7 +315,9 @@ class ParamBinding:
     """Declares a table on a node, holds the current immutable config, validates updates.
 
     ``config`` is replaced atomically (one attribute assignment) after a change passes
-    every rule; ``on_change(new_config, changed_names)`` is then called. A rejected change
+    every rule; ``on_change(new_config, changed_names)`` is then called. The tables on one
+    node share one on-set callback (``_on_set_all``): a set is checked against all of
+    them before any is applied, so a set refused in any part changes no part. A rejected change
     returns ``SetParametersResult(successful=False, reason=...)`` naming the key and why,
     which is what ``ros2 param set`` prints.
 
@@ -347,14 +349,20 @@ class ParamBinding:
             value = param_value(self.config, spec.name, start.get(spec.name, spec.default))
             node.declare_parameter(spec.name, _ros_value(spec, value), descriptor_for(spec),
                                    ignore_override=True)
-        node.add_on_set_parameters_callback(self._on_set)
+        bindings = getattr(node, "_diver_follow_bindings", None)
+        if bindings is None:
+            bindings = node._diver_follow_bindings = []
+            node.add_on_set_parameters_callback(lambda ps: _on_set_all(node, ps))
+        bindings.append(self)
 
     def values(self) -> dict[str, Any]:
         absent = object()
         out = {s.name: param_value(self.config, s.name, absent) for s in self.specs}
         return {k: v for k, v in out.items() if v is not absent}
 
-    def _on_set(self, params):
+    def _stage(self, params):
+        """(new config, changed names) for ``params``, None when none is ours, or a
+        ``SetParametersResult`` refusing them with the reason."""
         from rcl_interfaces.msg import SetParametersResult
 
         current = self.values()
@@ -362,7 +370,7 @@ class ParamBinding:
         for p in params:
             spec = self.by_name.get(p.name)
             if spec is None:
-                continue  # e.g. use_sim_time: not ours
+                continue  # e.g. use_sim_time, or another table's: not ours
             if spec.read_only:
                 return SetParametersResult(successful=False,
                                            reason=f"{p.name}: read-only, set it at start-up")
@@ -372,21 +380,56 @@ class ParamBinding:
                 return SetParametersResult(successful=False, reason=str(exc))
             changed.add(p.name)
         if not changed:
-            return SetParametersResult(successful=True)
+            return None
         try:
-            new = build_config(self.cls, self.specs, current)
+            return build_config(self.cls, self.specs, current), changed
         except ParamError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        old, self.config = self.config, new
-        if self.on_change is not None:
+
+
+def _on_set_all(node, params):
+    """The one on-set callback of a node, over every ``ParamBinding`` on it: each table's
+    part of the change is checked first, and only when all pass is any applied; a core
+    that then refuses its part (its ``on_change`` raising) has the tables applied before
+    it put back. So a refused set, atomic or not, changes nothing (with one callback per
+    table, rclpy ran them in turn and a table accepted before another refused kept its
+    change while the set was reported failed)."""
+    from rcl_interfaces.msg import SetParametersResult
+
+    staged = []
+    for b in node._diver_follow_bindings:
+        st = b._stage(params)
+        if isinstance(st, SetParametersResult):
+            return st
+        if st is not None:
+            staged.append((b, *st))
+    applied = []
+    for b, new, changed in staged:
+        old, b.config = b.config, new
+        if b.on_change is not None:
             try:
-                self.on_change(new, changed)
+                b.on_change(new, changed)
             except (ValueError, ParamError) as exc:  # the core refused it: roll back, say why
-                self.config = old
+                b.config = old
+                for b2, old2, changed2 in reversed(applied):
+                    b2.config = old2
+                    if b2.on_change is not None:
+                        try:
+                            b2.on_change(old2, changed2)
+                        except (ValueError, ParamError) as exc2:
+                            node.get_logger().error(
+                                f"parameters {sorted(changed2)}: could not put back the "
+                                f"values before a refused change: {exc2}")
                 return SetParametersResult(successful=False, reason=f"rejected: {exc}")
-        self.node.get_logger().info(
-            "parameters updated: " + ", ".join(f"{n}={current[n]!r}" for n in sorted(changed)))
-        return SetParametersResult(successful=True)
+        applied.append((b, old, changed))
+    if applied:
+        values = {}
+        for b, _, changed in applied:
+            v = b.values()
+            values.update({n: v.get(n) for n in changed})
+        node.get_logger().info(
+            "parameters updated: " + ", ".join(f"{n}={values[n]!r}" for n in sorted(values)))
+    return SetParametersResult(successful=True)
 
 
 def _register_coercion(node, by_name: dict[str, ParamSpec]) -> None:

@@ -228,3 +228,48 @@ def test_unknown_keys_name_the_nearest_valid_one():
             "qos_overrides./parameter_events.publisher.depth", "zzz", "yaw.kp"]
     assert unknown_keys(keys, known) == [("stale_timout", "stale_timeout"),
                                          ("yaw.kpp", "yaw.kp"), ("zzz", None)]
+
+
+def test_two_tables_on_one_node_change_together_or_not_at_all(ros_context):
+    """Two tables on one node: a set refused by either changes neither. A core that
+    refuses its part in ``on_change`` after the other table's part was applied has that
+    part put back (its ``on_change`` called with the values before)."""
+    from rclpy.parameter import Parameter
+
+    node_specs = [ParamSpec("rate", 10.0, "publish rate", "Hz", 0.1, 100.0)]
+
+    @dataclass(frozen=True)
+    class NodeCfg:
+        rate: float
+
+    applied = []
+    node = _node(ros_context, "two_tables")
+    try:
+        glue = ParamBinding(node, node_specs, NodeCfg,
+                            on_change=lambda cfg, names: applied.append(("glue", cfg.rate)))
+
+        def core_change(cfg, names):
+            if cfg.kp == 7.0:
+                raise ValueError("kp 7 is refused by the core")
+            applied.append(("core", cfg.kp))
+
+        core = ParamBinding(node, SPECS, Cfg, on_change=core_change)
+        # refused by the glue's rules: the core's valid part does not land either
+        r = node.set_parameters_atomically([Parameter("kp", value=3.0),
+                                            Parameter("rate", value=500.0)])
+        assert not r.successful and "rate" in r.reason
+        assert core.config.kp == 1.0 and applied == []
+        assert node.get_parameter("kp").value == 1.0
+        # refused by the core after the glue's part was applied: the glue is put back
+        r = node.set_parameters_atomically([Parameter("rate", value=20.0),
+                                            Parameter("kp", value=7.0)])
+        assert not r.successful and "refused by the core" in r.reason
+        assert glue.config.rate == 10.0 and core.config.kp == 1.0
+        assert applied == [("glue", 20.0), ("glue", 10.0)]
+        assert node.get_parameter("rate").value == 10.0
+        # both valid: both land
+        r = node.set_parameters_atomically([Parameter("rate", value=20.0),
+                                            Parameter("kp", value=3.0)])
+        assert r.successful and glue.config.rate == 20.0 and core.config.kp == 3.0
+    finally:
+        node.destroy_node()
