@@ -409,14 +409,17 @@ def _on_set_all(node, params):
         if b.on_change is not None:
             try:
                 b.on_change(new, changed)
-            except (ValueError, ParamError) as exc:  # the core refused it: roll back, say why
+            except Exception as exc:  # noqa: BLE001 - refused (ValueError) or failed: roll back
                 b.config = old
+                if not isinstance(exc, (ValueError, ParamError)):
+                    node.get_logger().error(f"parameters {sorted(changed)}: applying them "
+                                            f"failed ({type(exc).__name__}: {exc}); refused")
                 for b2, old2, changed2 in reversed(applied):
                     b2.config = old2
                     if b2.on_change is not None:
                         try:
                             b2.on_change(old2, changed2)
-                        except (ValueError, ParamError) as exc2:
+                        except Exception as exc2:  # noqa: BLE001 - say it, go on
                             node.get_logger().error(
                                 f"parameters {sorted(changed2)}: could not put back the "
                                 f"values before a refused change: {exc2}")

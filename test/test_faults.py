@@ -475,3 +475,34 @@ def test_soak_counts_a_real_loss_and_keeps_its_pace(monkeypatch):
     res = run_soak(bag_seconds=20.0, print_report=False, max_wall_s=60.0)
     assert res["frames_published"] == 200, res
     assert res["messages"]["spectra"] == res["frames_processed"] - 3, res
+
+
+@pytest.mark.parametrize("what", ["missing", "directory", "binary", "not a reference"])
+def test_a_reference_file_that_cannot_be_used_is_refused_live(ros_context, tmp_path, what):
+    """``ros2 param set /detector reference_file PATH`` with a path that cannot be read
+    (missing, a directory, binary junk) or is no reference: refused with a reason naming
+    the path, the parameter and the reference in use unchanged, and the node goes on.
+    (A missing file once raised FileNotFoundError out of the callback and took the
+    detector process down.)"""
+    path = {"missing": tmp_path / "typo.yaml", "directory": tmp_path}.get(what)
+    if what == "binary":
+        path = tmp_path / "junk.yaml"
+        path.write_bytes(bytes(range(256)) * 4)
+    elif what == "not a reference":
+        path = tmp_path / "other.yaml"
+        path.write_text("detector:\n  ros__parameters: {}\n")
+    node = DetectorNode(context=ros_context)
+    try:
+        before = node.get_parameter("reference_file").value
+        ref = node.detector.reference
+        for call in (lambda: node.set_parameters([Parameter("reference_file",
+                                                            value=str(path))])[0],
+                     lambda: node.set_parameters_atomically([Parameter("reference_file",
+                                                                       value=str(path))])):
+            r = call()
+            assert not r.successful and str(path) in r.reason, r.reason
+            assert node.get_parameter("reference_file").value == before
+            assert node.node_params.config.reference_file == before
+            assert node.detector.reference is ref
+    finally:
+        node.destroy_node()

@@ -120,11 +120,17 @@ def _plain(v: Any) -> Any:
 
 
 def load_reference(path) -> Reference:
-    """Read a reference spectrum YAML written by ``save_reference`` (ValueError if bad)."""
+    """Read a reference spectrum YAML written by ``save_reference`` (ValueError if bad,
+    missing or unreadable)."""
     import yaml
 
     try:
         doc = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:          # missing, a directory, no permission: say which
+        raise ValueError(f"reference {path}: cannot be read "
+                         f"({exc.strerror or type(exc).__name__})") from exc
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"reference {path}: not a text file ({exc.reason})") from exc
     except yaml.YAMLError as exc:
         raise ValueError(f"reference {path}: not valid YAML ({exc})") from exc
     if not isinstance(doc, dict) or "freqs_hz" not in doc or "amplitude" not in doc:

@@ -222,7 +222,7 @@ class DetectorNode(Node):
                 self._queue = collections.deque(self._queue, maxlen=cfg.queue_depth)
         if "reference_file" in changed:
             path = cfg.reference_file or str(default_reference_file())
-            ref = load_reference(path)  # raises ValueError/OSError -> change rejected
+            ref = load_reference(path)  # ValueError (bad, missing, unreadable) -> refused
             with self._lock:
                 self.detector.set_reference(ref)
 
