@@ -161,3 +161,22 @@ def test_tracker_timer_sleeps_while_spectra_flow(ros_context, executor, spin):
     assert spin(executor, lambda: seen and seen[-1] == n, 3), seen
     # no tick between the first and the last spectra message
     assert all(v == 0 or v == n for v in seen), seen
+
+
+def test_the_prediction_timer_never_waits_past_predict_timeout():
+    """The tracker's predict-only timer waits twice the spectra's smoothed interval before
+    predicting, but never past ``predict_timeout`` (nor 1.5 timer periods when that is
+    shorter), so one long pause in the stream cannot keep it silent; a clock gone back
+    is due at once."""
+    from diver_follow.nodes.tracker import prediction_due
+
+    period, pt = 0.05, 0.5
+    assert not prediction_due(0.05, period, 0.1, pt)         # 10 Hz spectra, on time
+    assert prediction_due(0.2, period, 0.1, pt)              # two intervals: predict
+    assert not prediction_due(0.06, period, None, pt)        # the first: 1.5 periods
+    assert prediction_due(0.08, period, None, pt)
+    assert not prediction_due(0.45, period, 2.37, pt)        # a pause left 2.37 s in it:
+    assert prediction_due(0.5, period, 2.37, pt)             # still due at predict_timeout
+    assert prediction_due(0.08, period, 2.37, 0.0)           # ... or 1.5 periods
+    assert prediction_due(-60.0, period, 0.1, pt)            # clock back
+    assert prediction_due(math.nan, period, 0.1, pt)

@@ -183,6 +183,32 @@ def test_module_does_not_import_rclpy():
 # motion model
 # --------------------------------------------------------------------------------------
 
+@pytest.mark.parametrize("state_model", ["position", "velocity"])
+def test_a_tiny_integration_step_costs_bounded_work(state_model):
+    """``integration_step_s`` 0.001 with ``predict_timeout`` 600 s are both allowed; one
+    transition then takes at most MAX_SUBSTEPS Euler sub-steps (it once took up to
+    600,000, half a second a prediction, and the node's callbacks starved), and the
+    answer stays the integral it approximates (the drift is smooth)."""
+    from diver_follow.tracking.motion import MAX_SUBSTEPS
+
+    cfg = cfg_with(integration_step_s=0.001, predict_timeout=600.0, lost_timeout=700.0,
+                   forget_timeout=800.0, state_model=state_model)
+    m = DiverMotionModel(cfg)
+    calls = []
+    pull = m.border_pull
+    m.border_pull = lambda p: (calls.append(1), pull(p))[1]
+    x = np.array([300.0, 200.0] + ([20.0, 0.0] if state_model == "velocity" else []))
+    heading, u = np.array([1.0, 0.0]), np.array([20.0, 0.0])
+    out = m.fx(x, 0.5, 0.5, heading, u)
+    assert len(calls) == MAX_SUBSTEPS and np.all(np.isfinite(out))
+    fine = DiverMotionModel(cfg_with(integration_step_s=0.5 / MAX_SUBSTEPS,
+                                     state_model=state_model))
+    np.testing.assert_allclose(out, fine.fx(x, 0.5, 0.5, heading, u))
+    calls.clear()
+    m.fx(x, 60.0, 60.0, heading, u)
+    assert len(calls) == MAX_SUBSTEPS
+
+
 def test_process_noise_anisotropic_in_heading_frame():
     cfg = cfg_with()
     m = DiverMotionModel(cfg)
@@ -607,21 +633,32 @@ def test_hand_over_needs_a_confirmed_tracklet_and_skips_a_fading_one():
 # time handling
 # --------------------------------------------------------------------------------------
 
-def test_dt_zero_updates_without_predicting():
+def test_a_frame_sent_again_is_not_a_new_measurement():
+    """A frame stamped at the filter's own time (a spectra message sent again) holds no
+    new measurement: the filter, its hits and its tracklets are untouched and it is
+    counted. (Once it was an update without a predict: three copies of one false
+    detection confirmed a track, and a frozen stamp re-applied one measurement until
+    the covariance was a hundredth of the measurement noise.)"""
+    tr = DiverTracker(cfg_with(confirm_hits=3), SIZE)
+    one = [Candidate(325.0, 240.0, 1.0)]
+    states = [tr.step(5.0, one).state for _ in range(3)]
+    assert states == ["searching"] * 3 and tr.stats["duplicate_stamps"] == 2
+    assert tr.stats["acquisitions"] == 0
     tr = DiverTracker(cfg_with(), SIZE)
     t = acquire(tr)
     ukf = tr._track.ukf
-    prior = ukf.x_prior.copy()
     x_before, P_before = ukf.x.copy(), ukf.P.copy()
-    updates = tr.stats["updates"]
-    e = tr.step(t, [Candidate(325.0, 240.0, 1.0)])
-    assert tr.stats["dt_zero"] == 1 and tr.stats["updates"] == updates + 1
-    np.testing.assert_array_equal(ukf.x_prior, prior)  # no predict happened
-    assert np.trace(ukf.P) < np.trace(P_before) and e.x > 320.0 and not e.coasting
-    # the sigma points were taken from the posterior, not from the stale prior
-    np.testing.assert_allclose(ukf.sigmas_f, ukf.points_fn.sigma_points(x_before, P_before))
-    e = tr.step(t, [])
-    assert e.state == "tracking" and np.all(np.isfinite(e.cov))
+    updates, hits = tr.stats["updates"], tr._track.hits
+    for _ in range(100):
+        e = tr.step(t, [Candidate(325.0, 240.0, 1.0)])
+    assert tr.stats["duplicate_stamps"] == 100 and tr.stats["updates"] == updates
+    assert tr._track.hits == hits
+    np.testing.assert_array_equal(ukf.x, x_before)
+    np.testing.assert_array_equal(ukf.P, P_before)
+    assert e.state == "tracking" and e.stamp == t and np.all(np.isfinite(e.cov))
+    # the next new stamp is used as usual
+    tr.step(t + DT, [Candidate(325.0, 240.0, 1.0)])
+    assert tr.stats["updates"] == updates + 1
 
 
 def test_sustained_jump_back_resets_the_track_and_says_why():

@@ -44,6 +44,20 @@ from diver_follow.tracking import (TRACKER_PARAMS, DiverTracker, TrackerConfig,
                                    reported_state)
 
 
+def prediction_due(elapsed: float, period: float, interval: float | None,
+                   predict_timeout: float) -> bool:
+    """Whether the predict-only timer publishes: ``elapsed`` s since the last spectra
+    arrived, against twice their smoothed ``interval`` (at least 1.5 timer periods), but
+    never waiting past ``predict_timeout`` (or 1.5 periods), so "coasting" is reported in
+    time whatever the stream did before; a negative ``elapsed`` (the clock went back) is
+    due. (Once one long pause in the stream, taken into the interval, kept the timer
+    silent for seconds and the track went from "tracking" to "lost" with no "coasting".)"""
+    if not elapsed >= 0.0:
+        return True
+    wait = max(1.5 * period, 2.0 * (interval or 0.0))
+    return elapsed >= min(wait, max(1.5 * period, predict_timeout))
+
+
 class TrackerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("tracker", **kwargs)
@@ -106,18 +120,18 @@ class TrackerNode(Node):
         self._image_size = spectra.image_size
         cands = candidates_from_spectra(spectra)
         jumps = self.tracker.stats["stamp_jumps"]
-        outliers = self.tracker.stats["stamp_outliers"] + self.tracker.stats["stale_frames"]
+        dropped = self._dropped()
         est = self.tracker.step(spectra.stamp, cands, spectra.image_size)
-        if self.tracker.stats["stamp_outliers"] + self.tracker.stats["stale_frames"] > outliers:
+        if self._dropped() > dropped:
             self._flush_warnings()
-            return  # dropped by the stamp rule: nothing new to publish
+            return  # dropped by the stamp rule, or sent again: nothing new to publish
         self._range.update(spectra, est)
         arrival = now_sec(self)
         if self.tracker.stats["stamp_jumps"] > jumps:
             self.clock.reset()
             self._interval = None
         if self._last_arrival is not None and arrival > self._last_arrival:
-            gap = arrival - self._last_arrival
+            gap = min(arrival - self._last_arrival, self._wait_cap())  # one pause is no rate
             self._interval = gap if self._interval is None else 0.9 * self._interval + 0.1 * gap
         self.clock.observe(spectra.stamp, arrival)
         self._last_arrival = arrival
@@ -127,14 +141,20 @@ class TrackerNode(Node):
         self.timer.reset()
         self._publish(est, msg.header)
 
+    def _dropped(self) -> int:
+        st = self.tracker.stats
+        return st["stamp_outliers"] + st["stale_frames"] + st["duplicate_stamps"]
+
+    def _wait_cap(self) -> float:
+        return max(1.5 / self.node_params.config.publish_rate, self.tracker.cfg.predict_timeout)
+
     def _on_timer(self):
         if self._last_arrival is None:
             return
-        period = 1.0 / self.node_params.config.publish_rate
         clock = now_sec(self)
-        elapsed = clock - self._last_arrival
-        expected = max(1.5 * period, 2.0 * (self._interval or 0.0))
-        if elapsed < expected:
+        if not prediction_due(clock - self._last_arrival,
+                              1.0 / self.node_params.config.publish_rate, self._interval,
+                              self.tracker.cfg.predict_timeout):
             return  # spectra are flowing (each was answered already) or only just late
         t = self.clock.now(clock)
         with self.log.warnings_to_log("tracker"):

@@ -20,6 +20,10 @@ def _sigmoid(z: float) -> float:
     return e / (1.0 + e)
 
 
+#: the most Euler sub-steps one transition takes (the defaults need at most 10)
+MAX_SUBSTEPS = 50
+
+
 class DiverMotionModel:
     r"""Hand-made nonlinear transition f(x, dt) and heading-frame process noise Q(dt).
 
@@ -115,11 +119,14 @@ class DiverMotionModel:
     # --- f and Q -----------------------------------------------------------------------
     def fx(self, x: np.ndarray, dt: float, drift_dt: float, heading: np.ndarray,
            u: np.ndarray) -> np.ndarray:
-        """filterpy transition; ``dt`` is unused (the drift time ``drift_dt`` counts)."""
+        """filterpy transition; ``dt`` is unused (the drift time ``drift_dt`` counts).
+        Euler sub-steps of at most ``integration_step_s``, but never more than
+        ``MAX_SUBSTEPS`` of them (a tiny step with a long ``predict_timeout``, both allowed,
+        once cost 0.5 s per prediction and starved the node's callbacks)."""
         x = np.array(x, dtype=float)
         if drift_dt <= 0.0:
             return x
-        n = max(1, math.ceil(drift_dt / self.cfg.integration_step_s - 1e-9))
+        n = min(MAX_SUBSTEPS, max(1, math.ceil(drift_dt / self.cfg.integration_step_s - 1e-9)))
         tau = drift_dt / n
         if x.shape[0] == 2:
             vd = self.drift(u, heading)

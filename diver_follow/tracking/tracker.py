@@ -24,8 +24,8 @@ MAX_COORD_PX = float(1 << 20)   # no image is wider (wire.MAX_IMAGE_SIDE)
 
 _STAT_KEYS = ("frames", "updates", "gated_out", "signature_rejected", "invalid_candidates",
               "empty_frames", "acquisitions", "reacquisitions", "lost_events", "forgotten",
-              "tentative_dropped", "resets", "gaps", "dt_zero", "stale_frames", "switches",
-              "stamp_outliers", "stamp_jumps", "filter_failures")
+              "tentative_dropped", "resets", "gaps", "duplicate_stamps", "stale_frames",
+              "switches", "stamp_outliers", "stamp_jumps", "filter_failures")
 _NAN2 = ((math.nan, math.nan), (math.nan, math.nan))
 
 
@@ -45,7 +45,8 @@ class DiverTracker:
     invalid_candidates (non-finite, or a centre more than an image size outside the
     image), empty_frames, acquisitions (tracks confirmed), reacquisitions (lost ->
     tracking), lost_events, forgotten, tentative_dropped, resets, gaps (dt >
-    lost_timeout), dt_zero, stale_frames, switches (hand-overs), stamp_outliers (lone
+    lost_timeout), duplicate_stamps (frames stamped at the filter's own time: a frame sent
+    again, not used), stale_frames, switches (hand-overs), stamp_outliers (lone
     frames with an outlier stamp, dropped), stamp_jumps (sustained jumps, each a reset),
     filter_failures (numerical failures of the UKF, each a reset).
 
@@ -133,6 +134,12 @@ class DiverTracker:
         accepted, dt = self._accept_stamp(stamp)
         if not accepted:
             return self._estimate(self._t, self._measured)
+        if dt == 0.0:
+            # The frame of the filter's own time again (a re-sent message): it holds no
+            # new measurement. Used, it would count as a new hit (three copies of one
+            # false detection confirmed a track) and shrink the covariance on one datum.
+            self.stats["duplicate_stamps"] += 1
+            return self._estimate(self._t, self._measured)
         self._claimed = set()
         tr = self._advance(dt, stamp)
         measured = self._measure(tr, cands, stamp, dt)
@@ -203,8 +210,6 @@ class DiverTracker:
             if dt > 0.0:
                 if not self._guard(self._predict, tr, dt, stamp):
                     tr = None
-            else:
-                self.stats["dt_zero"] += 1
         self._t = stamp
         if tr is None:
             return None
