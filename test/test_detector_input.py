@@ -130,6 +130,27 @@ def test_one_odd_frame_per_good_frame_never_blinds_the_detector(ros_context):
     assert mixed == clean, "odd frames changed or stopped the good stream's spectra"
 
 
+def test_a_frame_sent_again_is_skipped_and_counted(ros_context):
+    """Every good frame followed by a copy of itself (the same stamp): the spectra equal
+    a clean run's, and every copy is counted in frames_rejected_duplicate_stamp (they
+    once vanished without a trace and the status fell back to "bootstrapping")."""
+    clean, _ = stream(ros_context, 60, False)
+    det = DetectorNode(context=ros_context)
+    try:
+        sent = capture(det.pub)
+        statuses = []
+        for k in range(60):
+            det.process(good_image(k))
+            det.process(good_image(k))
+            statuses.append(det.last_status)
+        got = {round(wire.stamp_to_sec(m.header.stamp), 6): bytes(m.data) for m in sent}
+        assert got == clean
+        assert det.detector.duplicate_frames == 60
+        assert statuses[-1] != "bootstrapping: filling the first window"
+    finally:
+        det.destroy_node()
+
+
 def test_a_sustained_new_stream_or_time_base_is_adopted_after_it_persists(ros_context):
     det = DetectorNode(context=ros_context)
     try:

@@ -81,6 +81,7 @@ class DirectionalDetector:
         self._reducer: Reducer | None = None
         self.timing: dict[str, float] = {}
         self.keep_maps = False
+        self.duplicate_frames = 0   # frames repeating the previous stamp, not used
         self.reset()
 
     # ------------------------------------------------------------------ public API
@@ -162,7 +163,8 @@ class DirectionalDetector:
     # ------------------------------------------------------------------ per frame
     def process(self, luminance: np.ndarray, stamp: float) -> SpectraResult | None:
         """Add one frame (HxW uint8/float luminance, stamp in s). None while bootstrapping
-        (and for a frame repeating the previous stamp), else this frame's result."""
+        (and for a frame repeating the previous stamp, counted in ``duplicate_frames``),
+        else this frame's result."""
         tic = time.perf_counter
         t0 = tic()
         img = checked_frame(luminance)
@@ -222,6 +224,7 @@ class DirectionalDetector:
             if stamp < self._last_stamp:          # bag loop / clock jump back
                 self.reset()
             elif stamp == self._last_stamp:       # duplicate frame
+                self.duplicate_frames += 1
                 return False
             elif stamp - self._last_stamp > self.cfg.window_s:  # nothing to interpolate
                 self.reset()

@@ -24,7 +24,9 @@ stream (encoding, width, height) or whose stamp jumps (more than the window forw
 than ``OUT_OF_ORDER_S`` back) is adopted only once ``ADOPT_FRAMES`` such frames in a row
 agree (``StreamGate``); until then each is skipped and counted in
 ``frames_rejected_unadopted``, so a lone odd frame never restarts the window, and a bag
-loop or a new camera mode restarts it after ``ADOPT_FRAMES`` frames. A result holding a
+loop or a new camera mode restarts it after ``ADOPT_FRAMES`` frames. A frame stamped like
+the one before it (sent again) is skipped and counted in
+``frames_rejected_duplicate_stamp``. A result holding a
 non-finite number is never published (counted in ``results_dropped_non_finite``).
 Warnings about skipped frames are throttled. After the context is shut down (a signal), a
 failing publish ends the frame silently: a stop is not an error.
@@ -219,6 +221,8 @@ class DetectorNode(Node):
     def _on_node_params(self, cfg, changed):
         if "queue_depth" in changed:
             with self._cv:
+                # a smaller queue drops its oldest frames: counted like a full queue's
+                self.dropped += max(0, len(self._queue) - cfg.queue_depth)
                 self._queue = collections.deque(self._queue, maxlen=cfg.queue_depth)
         if "reference_file" in changed:
             path = cfg.reference_file or str(default_reference_file())
@@ -330,8 +334,16 @@ class DetectorNode(Node):
                                        throttle_duration_sec=2.0)
                 self.detector.reset()
             tc = time.perf_counter()
+            dups = self.detector.duplicate_frames
             result = self.detector.process(lum, stamp)
             core_ms = (time.perf_counter() - tc) * 1e3
+            duplicate = self.detector.duplicate_frames > dups
+        if duplicate:
+            self.get_logger().warning(
+                f"frame skipped ({self.detector.duplicate_frames} so far): stamped "
+                f"{stamp:.6f} s like the frame before it (sent again?)",
+                throttle_duration_sec=2.0)
+            return None
         if result is None:
             self._say_status("bootstrapping: filling the first window")
             return None
@@ -393,6 +405,7 @@ class DetectorNode(Node):
             "frames_dropped_queue_full": self.dropped,
             "frames_rejected_malformed": self.rejected,
             "frames_rejected_unadopted": self.unadopted,
+            "frames_rejected_duplicate_stamp": self.detector.duplicate_frames,
             "results_dropped_non_finite": self.non_finite,
             "processing_ms_median": f"{float(np.median(ms)):.3f}",
             "processing_ms_max": f"{float(ms.max()):.3f}",
