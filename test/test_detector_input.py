@@ -298,3 +298,39 @@ def test_no_warning_while_frames_come(ros_context, executor, spin, monkeypatch):
     executor.add_node(io)
     spin(executor, lambda: False, 2.5)
     assert not [c for c in spy.calls if c[1].startswith("no publisher")]
+
+
+def test_a_frame_too_small_for_the_detector_is_rejected_with_its_size(ros_context):
+    """Frames under MIN_SIDE px a side, even a steady stream of them, are skipped and
+    counted as malformed with their size (they once reached the core once adopted and
+    came back as an 'unexpected error', uncounted)."""
+    from diver_follow.detector import MIN_SIDE
+
+    det = DetectorNode(context=ros_context)
+    try:
+        errors = []
+        real = det.get_logger
+
+        class Spy:
+            def __init__(self, log):
+                self.log = log
+
+            def __getattr__(self, name):
+                return getattr(self.log, name)
+
+            def error(self, text, **kw):
+                errors.append(text)
+                return self.log.error(text, **kw)
+        det.get_logger = lambda: Spy(real())
+        for k in range(3 * ADOPT_FRAMES):
+            tiny = im.numpy_to_image(np.zeros((MIN_SIDE - 1, 20), np.uint8), "mono8",
+                                     header=header_at(T0 + k / FPS, "cam"))
+            assert det.process(tiny) is None
+        assert det.rejected == 3 * ADOPT_FRAMES and not errors
+        # the good stream afterwards is taken as usual
+        sent = capture(det.pub)
+        for k in range(40):
+            det.process(good_image(k))
+        assert sent
+    finally:
+        det.destroy_node()

@@ -17,14 +17,15 @@ every frame. The stages, one module each (docs/detector.md):
 from diver_follow.detector.bands import bhattacharyya
 from diver_follow.detector.config import (DETECTOR_PARAMS, STATUS_NO_CANDIDATE, STATUS_OK,
                                           DetectorConfig)
-from diver_follow.detector.facade import DirectionalDetector, build_reference
+from diver_follow.detector.facade import MIN_SIDE, DirectionalDetector, build_reference
 from diver_follow.detector.operators import Direction, direction_set
 from diver_follow.detector.reference import (Reference, default_reference_path,
                                              load_reference, save_reference)
 from diver_follow.detector.result import SpectraResult
 
 __all__ = [
-    "DETECTOR_PARAMS", "DetectorConfig", "DirectionalDetector", "Direction", "Reference",
-    "SpectraResult", "STATUS_OK", "STATUS_NO_CANDIDATE", "bhattacharyya", "build_reference",
-    "default_reference_path", "direction_set", "load_reference", "save_reference",
+    "DETECTOR_PARAMS", "MIN_SIDE", "DetectorConfig", "DirectionalDetector", "Direction",
+    "Reference", "SpectraResult", "STATUS_OK", "STATUS_NO_CANDIDATE", "bhattacharyya",
+    "build_reference", "default_reference_path", "direction_set", "load_reference",
+    "save_reference",
 ]

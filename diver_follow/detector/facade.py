@@ -50,14 +50,18 @@ def unresolvable(cfg, rate: float, m: int, dt: float, nband: int) -> str:
     return STATUS_OK
 
 
+#: the smallest image side the detector takes (px)
+MIN_SIDE = 8
+
+
 def checked_frame(luminance) -> np.ndarray:
     """An HxW (or HxWx1) uint8/float luminance as 2-D uint8 or float32; ValueError else."""
     img = np.asarray(luminance)
     if img.ndim == 3 and img.shape[2] == 1:
         img = img[:, :, 0]
-    if img.ndim != 2 or img.shape[0] < 8 or img.shape[1] < 8:
-        raise ValueError(f"luminance must be an HxW image (at least 8x8), got shape "
-                         f"{img.shape}")
+    if img.ndim != 2 or img.shape[0] < MIN_SIDE or img.shape[1] < MIN_SIDE:
+        raise ValueError(f"luminance must be an HxW image (at least {MIN_SIDE}x{MIN_SIDE}), "
+                         f"got shape {img.shape}")
     if img.dtype != np.uint8 and img.dtype != np.float32:
         img = img.astype(np.float32)
     return img

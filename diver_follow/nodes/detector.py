@@ -49,8 +49,8 @@ from diver_follow.nodes.common import (CAMERA_QOS, STREAM_QOS, RateMeter, diagno
 from diver_follow.config_tables import DETECTOR_NODE_PARAMS, DetectorNodeConfig
 from diver_follow.params import ParamBinding, warn_unknown_parameters
 from diver_follow.pipeline import default_reference_file
-from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
-                                  load_reference)
+from diver_follow.detector import (DETECTOR_PARAMS, MIN_SIDE, DetectorConfig,
+                                  DirectionalDetector, load_reference)
 
 
 # A frame at most this much older than the previous one is late (dropped and counted as
@@ -314,6 +314,9 @@ class DetectorNode(Node):
             lum = im.luminance_of(msg)
         except im.ImageFormatError as exc:
             return self._reject(str(exc))
+        if min(lum.shape[:2]) < MIN_SIDE:
+            return self._reject(f"a {lum.shape[1]}x{lum.shape[0]} frame: the detector needs "
+                                f"at least {MIN_SIDE}x{MIN_SIDE}")
         source = (getattr(msg, "encoding", getattr(msg, "format", "")),
                   lum.shape[1], lum.shape[0])
         if not 0 <= int(msg.header.stamp.nanosec) < 1_000_000_000:
