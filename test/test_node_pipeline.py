@@ -180,3 +180,26 @@ def test_the_prediction_timer_never_waits_past_predict_timeout():
     assert prediction_due(0.08, period, 2.37, 0.0)           # ... or 1.5 periods
     assert prediction_due(-60.0, period, 0.1, pt)            # clock back
     assert prediction_due(math.nan, period, 0.1, pt)
+
+
+def test_an_unexpected_error_in_spectra_skips_them_and_the_node_goes_on(
+        ros_context, executor, spin, monkeypatch):
+    """Any exception while handling one spectra message skips it, counted and logged; the
+    tracker node keeps taking the next ones."""
+    trk = TrackerNode(context=ros_context)
+    try:
+        real = wire.decode_spectra
+        calls = []
+
+        def flaky(msg):
+            calls.append(1)
+            if len(calls) % 2:
+                raise RuntimeError("decoder bug")
+            return real(msg)
+        monkeypatch.setattr(wire, "decode_spectra", flaky)
+        msg = PointCloud2()
+        for _ in range(6):
+            trk._on_spectra(msg)
+        assert trk.callback_errors == 3 and trk.bad_spectra == 3
+    finally:
+        trk.destroy_node()

@@ -280,3 +280,21 @@ def test_a_refused_atomic_set_changes_nothing(ros_context, executor):
                                            Parameter("frame_id", value="odom")])
     assert r.successful
     assert h.servo.ctl.config.yaw.kp == kp0 + 0.3 and h.servo.node_params.config.frame_id == "odom"
+
+
+def test_an_unexpected_error_in_a_track_skips_it_and_the_watchdog_goes_on(
+        ros_context, executor, spin, monkeypatch):
+    """Any exception while handling one track message (here, the decoder failing in a way
+    it never should) skips that message, is counted and logged; the node keeps running,
+    and without good tracks its watchdog still brings the command to zero."""
+    h = Harness(ros_context, executor)
+    h.feed(spin)
+    assert abs(h.yaw(h.cmds[-1])) > 0.01
+
+    def broken(msg):
+        raise RuntimeError("decoder bug")
+    monkeypatch.setattr(wire, "decode_track", broken)
+    h.feed(spin, n=10, start=10)
+    assert h.servo.callback_errors == 10
+    spin(executor, lambda: False, 0.3 + 0.2 + 0.2)
+    assert h.cmds and h.yaw(h.cmds[-1]) == 0.0

@@ -71,6 +71,7 @@ class ServoNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.srv = self.create_service(SetBool, "~/enable", self._on_enable)
         self.bad_tracks = 0
+        self.callback_errors = 0
         self.published = 0
         self.last_command = None
         self._rate = self.core_params.config.rate
@@ -108,7 +109,15 @@ class ServoNode(Node):
 
     def _on_track(self, msg):
         with self.log.warnings_to_log("servo"):  # numpy warnings: to the log, limited
-            self._handle_track(msg)
+            try:
+                self._handle_track(msg)
+            except Exception as exc:  # noqa: BLE001 - one message never takes the node down
+                if not self.context.ok():
+                    return  # shutting down (a signal): the publishers' context is gone
+                # the message is not used: the timer and its watchdog go on from the last
+                self.callback_errors += 1
+                self.log.log("error", "unexpected", f"track message skipped "
+                             f"({self.callback_errors} so far): unexpected error {exc!r}")
 
     def _handle_track(self, msg):
         try:
@@ -205,6 +214,7 @@ class ServoNode(Node):
         level = DiagnosticStatus.OK if mode in ("active", "disabled") else DiagnosticStatus.WARN
         vals = {"mode": mode, "enabled": self.ctl.enabled, "commands_published": self.published,
                 "track_messages_rejected": self.bad_tracks,
+                "track_messages_failed_unexpectedly": self.callback_errors,
                 "log_lines_suppressed": sum(self.log.suppressed.values())}
         vals.update(self.loop.counts())
         vals.update(self.ctl.diagnostics())

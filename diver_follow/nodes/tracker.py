@@ -85,6 +85,7 @@ class TrackerNode(Node):
         self._interval: float | None = None  # smoothed spectra arrival interval (s)
         self.spectra_in = 0
         self.bad_spectra = 0
+        self.callback_errors = 0
         self.timer = self.create_timer(1.0 / self.node_params.config.publish_rate,
                                        self._on_timer)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
@@ -106,7 +107,14 @@ class TrackerNode(Node):
 
     def _on_spectra(self, msg):
         with self.log.warnings_to_log("tracker"):  # numpy warnings: to the log, limited
-            self._handle_spectra(msg)
+            try:
+                self._handle_spectra(msg)
+            except Exception as exc:  # noqa: BLE001 - one message never takes the node down
+                if not self.context.ok():
+                    return  # shutting down (a signal): the publishers' context is gone
+                self.callback_errors += 1
+                self.log.log("error", "unexpected", f"spectra message skipped "
+                             f"({self.callback_errors} so far): unexpected error {exc!r}")
 
     def _handle_spectra(self, msg):
         try:
@@ -209,6 +217,7 @@ class TrackerNode(Node):
             else DiagnosticStatus.WARN
         vals = {"state": state, "spectra_received": self.spectra_in,
                 "spectra_rejected": self.bad_spectra,
+                "spectra_failed_unexpectedly": self.callback_errors,
                 "log_lines_suppressed": sum(self.log.suppressed.values())}
         vals.update({k: v for k, v in self.tracker.stats.items()})
         if est is not None:
