@@ -279,7 +279,46 @@ def _compressed_buffer(msg) -> np.ndarray:
     buf = _buffer(msg.data)
     if buf.size == 0:
         raise ImageFormatError("data: empty compressed image")
+    size = compressed_size(buf)
+    if size is not None:
+        w, h = size
+        # what it would decode to, at worst 4 channels of 16 bits: a few kB of png can
+        # claim gigapixels, and decoding it first would take the memory before any check
+        if not (0 < w <= MAX_SIDE and 0 < h <= MAX_SIDE) or w * h * 8 > MAX_BYTES:
+            raise ImageFormatError(f"data: the {msg.format!r} header says {w}x{h} px, beyond "
+                                   f"{MAX_SIDE} px a side or {MAX_BYTES >> 20} MiB decoded; "
+                                   "not decoded")
     return buf
+
+
+def compressed_size(buf) -> tuple[int, int] | None:
+    """(width, height) from a PNG's IHDR or a JPEG's start-of-frame header, without
+    decoding; None when the bytes are neither (OpenCV then decides)."""
+    b = bytes(memoryview(buf)[:65536]) if len(buf) > 65536 else bytes(buf)
+    if b[:8] == b"\x89PNG\r\n\x1a\n" and len(b) >= 24 and b[12:16] == b"IHDR":
+        return int.from_bytes(b[16:20], "big"), int.from_bytes(b[20:24], "big")
+    if b[:2] != b"\xff\xd8":
+        return None
+    i = 2
+    while i + 4 <= len(b):
+        if b[i] != 0xFF:
+            return None
+        marker = b[i + 1]
+        if marker == 0xFF:                 # fill byte
+            i += 1
+            continue
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            i += 2                         # markers without a length
+            continue
+        seg = int.from_bytes(b[i + 2:i + 4], "big")
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            if i + 9 > len(b):
+                return None
+            return int.from_bytes(b[i + 7:i + 9], "big"), int.from_bytes(b[i + 5:i + 7], "big")
+        if marker == 0xDA or seg < 2:      # scan data before any frame header
+            return None
+        i += 2 + seg
+    return None
 
 
 def compressed_to_numpy(msg) -> np.ndarray:

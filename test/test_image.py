@@ -160,6 +160,41 @@ def test_malformed_compressed():
         im.compressed_to_numpy(SimpleNamespace(format="jpeg", data=b"notajpeg" * 10))
 
 
+def _claiming(fmt: str, w: int, h: int) -> bytes:
+    """A real small png/jpeg whose header is rewritten to claim w x h px."""
+    import struct
+    import zlib
+
+    ok, enc = cv2.imencode("." + fmt, np.full((16, 24, 3), 90, np.uint8))
+    b = bytearray(enc.tobytes())
+    if fmt == "png":
+        b[16:24] = struct.pack(">II", w, h)
+        b[29:33] = struct.pack(">I", zlib.crc32(bytes(b[12:29])) & 0xFFFFFFFF)
+        return bytes(b)
+    i = b.index(b"\xff\xc0")
+    b[i + 5:i + 9] = struct.pack(">HH", h, w)
+    return bytes(b)
+
+
+@pytest.mark.parametrize("fmt", ["png", "jpeg"])
+def test_a_compressed_frame_claiming_a_huge_size_is_refused_before_decoding(fmt):
+    """A few hundred bytes of png or jpeg whose header claims 60000 x 60000 px, 30000 x
+    30000 (0.9 Gpx: under OpenCV's own limit of 2^30 px, 2.7 GB as bgr8) or a side over
+    MAX_SIDE are refused from the header and never decoded: decoding first could take the
+    node's memory before any check. A frame of a sane size still decodes."""
+    ext = "png" if fmt == "png" else "jpg"
+    for w, h in ((60000, 60000), (30000, 30000), (16385, 100)):
+        msg = SimpleNamespace(format=fmt, data=_claiming(ext, w, h))
+        assert im.compressed_size(np.frombuffer(msg.data, np.uint8)) == (w, h)
+        with pytest.raises(im.ImageFormatError, match=f"header says {w}x{h} px"):
+            im.decode_compressed(msg)
+        with pytest.raises(im.ImageFormatError, match="not decoded"):
+            im.compressed_to_numpy(msg)
+    ok = SimpleNamespace(format=fmt, data=_claiming(ext, 24, 16))
+    img, enc = im.decode_compressed(ok)
+    assert img.shape == (16, 24, 3) and enc == "bgr8"
+
+
 def test_numpy_to_image_rejects_wrong_shape_or_dtype():
     with pytest.raises(im.ImageFormatError, match="shape"):
         im.numpy_to_image(np.zeros((4, 4), np.uint8), "bgr8", msg=blank())
