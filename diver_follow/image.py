@@ -293,32 +293,37 @@ def _compressed_buffer(msg) -> np.ndarray:
 
 def compressed_size(buf) -> tuple[int, int] | None:
     """(width, height) from a PNG's IHDR or a JPEG's start-of-frame header, without
-    decoding; None when the bytes are neither (OpenCV then decides)."""
-    b = bytes(memoryview(buf)[:65536]) if len(buf) > 65536 else bytes(buf)
-    if b[:8] == b"\x89PNG\r\n\x1a\n" and len(b) >= 24 and b[12:16] == b"IHDR":
+    decoding (the JPEG's segments are followed through the whole buffer, without a copy);
+    None when the bytes are neither format. A PNG or JPEG whose header cannot be found
+    before its data raises ImageFormatError: it cannot be sized, so it is not decoded."""
+    b = memoryview(np.ascontiguousarray(buf, np.uint8)).cast("B")
+    n = len(b)
+    if bytes(b[:8]) == b"\x89PNG\r\n\x1a\n":
+        if n < 24 or bytes(b[12:16]) != b"IHDR":
+            raise ImageFormatError("data: a png without its IHDR header first")
         return int.from_bytes(b[16:20], "big"), int.from_bytes(b[20:24], "big")
-    if b[:2] != b"\xff\xd8":
+    if bytes(b[:2]) != b"\xff\xd8":
         return None
     i = 2
-    while i + 4 <= len(b):
+    while i + 4 <= n:
         if b[i] != 0xFF:
-            return None
+            break
         marker = b[i + 1]
         if marker == 0xFF:                 # fill byte
             i += 1
             continue
-        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:
             i += 2                         # markers without a length
             continue
         seg = int.from_bytes(b[i + 2:i + 4], "big")
         if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-            if i + 9 > len(b):
-                return None
+            if i + 9 > n:
+                break
             return int.from_bytes(b[i + 7:i + 9], "big"), int.from_bytes(b[i + 5:i + 7], "big")
-        if marker == 0xDA or seg < 2:      # scan data before any frame header
-            return None
+        if marker in (0xD8, 0xD9, 0xDA) or seg < 2:   # a new image, the end, or scan data
+            break
         i += 2 + seg
-    return None
+    raise ImageFormatError("data: a jpeg without a frame header before its image data")
 
 
 def compressed_to_numpy(msg) -> np.ndarray:

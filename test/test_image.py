@@ -195,6 +195,29 @@ def test_a_compressed_frame_claiming_a_huge_size_is_refused_before_decoding(fmt)
     assert img.shape == (16, 24, 3) and enc == "bgr8"
 
 
+def test_a_jpeg_header_behind_large_segments_is_still_found():
+    """The frame header may follow any number of large segments (two 64 KiB APP1 blocks
+    here: a first version read only the first 64 KiB, and a jpeg claiming 60000 x 16000
+    px passed unchecked); a jpeg or png whose header cannot be found is not decoded."""
+    import struct
+
+    big = _claiming("jpg", 60000, 16000)
+    app1 = b"\xff\xe1" + struct.pack(">H", 65535) + bytes(65533)
+    padded = big[:2] + app1 + app1 + big[2:]
+    assert im.compressed_size(np.frombuffer(padded, np.uint8)) == (60000, 16000)
+    with pytest.raises(im.ImageFormatError, match="header says 60000x16000"):
+        im.decode_compressed(SimpleNamespace(format="jpeg", data=padded))
+    small = _claiming("jpg", 24, 16)
+    img, _ = im.decode_compressed(SimpleNamespace(format="jpeg",
+                                                  data=small[:2] + app1 + small[2:]))
+    assert img.shape == (16, 24, 3)
+    headless = b"\xff\xd8" + app1 + b"\xff\xda\x00\x08" + bytes(100)
+    with pytest.raises(im.ImageFormatError, match="without a frame header"):
+        im.decode_compressed(SimpleNamespace(format="jpeg", data=headless))
+    with pytest.raises(im.ImageFormatError, match="IHDR"):
+        im.decode_compressed(SimpleNamespace(format="png", data=b"\x89PNG\r\n\x1a\n" + bytes(40)))
+
+
 def test_numpy_to_image_rejects_wrong_shape_or_dtype():
     with pytest.raises(im.ImageFormatError, match="shape"):
         im.numpy_to_image(np.zeros((4, 4), np.uint8), "bgr8", msg=blank())
