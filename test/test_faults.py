@@ -504,5 +504,12 @@ def test_a_reference_file_that_cannot_be_used_is_refused_live(ros_context, tmp_p
             assert node.get_parameter("reference_file").value == before
             assert node.node_params.config.reference_file == before
             assert node.detector.reference is ref
+        # refused with another key of the same table: that key does not land either
+        depth = node._queue.maxlen
+        r = node.set_parameters_atomically([Parameter("queue_depth", value=depth + 3),
+                                            Parameter("reference_file", value=str(path))])
+        assert not r.successful and str(path) in r.reason
+        assert node._queue.maxlen == depth == node.node_params.config.queue_depth
+        assert node.get_parameter("queue_depth").value == depth
     finally:
         node.destroy_node()

@@ -219,14 +219,17 @@ class DetectorNode(Node):
             return None
 
     def _on_node_params(self, cfg, changed):
+        # the part that can refuse first, so a refused set leaves the queue as it was
+        ref = None
+        if "reference_file" in changed:
+            path = cfg.reference_file or str(default_reference_file())
+            ref = load_reference(path)  # ValueError (bad, missing, unreadable) -> refused
         if "queue_depth" in changed:
             with self._cv:
                 # a smaller queue drops its oldest frames: counted like a full queue's
                 self.dropped += max(0, len(self._queue) - cfg.queue_depth)
                 self._queue = collections.deque(self._queue, maxlen=cfg.queue_depth)
-        if "reference_file" in changed:
-            path = cfg.reference_file or str(default_reference_file())
-            ref = load_reference(path)  # ValueError (bad, missing, unreadable) -> refused
+        if ref is not None:
             with self._lock:
                 self.detector.set_reference(ref)
 
