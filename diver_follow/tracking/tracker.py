@@ -142,7 +142,7 @@ class DiverTracker:
             return self._estimate(self._t, self._measured)
         self._claimed = set()
         tr = self._advance(dt, stamp)
-        measured = self._measure(tr, cands, stamp, dt)
+        measured = self._measure(tr, cands, stamp)
         if self._follow_others(cands, stamp):
             measured = True
         self._measured = measured
@@ -222,14 +222,13 @@ class DiverTracker:
             self.stats["lost_events"] += 1
         return tr
 
-    def _measure(self, tr: Track | None, cands: list[Candidate], stamp: float,
-                 dt: float | None) -> bool:
+    def _measure(self, tr: Track | None, cands: list[Candidate], stamp: float) -> bool:
         """Start, update or restart the track on this frame's candidates; True when a
         measurement corrected it."""
         if tr is None:
             self._start(cands, stamp)
             return self._track is not None
-        measured = self._associate(tr, cands, stamp, refresh_sigmas=(dt == 0.0))
+        measured = self._associate(tr, cands, stamp)
         if self._track is not None and self.state == SEARCHING and not measured:
             if cands:
                 self._start(cands, stamp)
@@ -266,8 +265,7 @@ class DiverTracker:
             self.reset(f"numerical failure in the UKF ({type(exc).__name__}: {exc})")
             return False
 
-    def _associate(self, tr: Track, cands: list[Candidate], stamp: float,
-                   refresh_sigmas: bool) -> bool:
+    def _associate(self, tr: Track, cands: list[Candidate], stamp: float) -> bool:
         """Gate and select (:func:`gating.select`), then update or re-acquire."""
         if not cands:
             return False
@@ -278,7 +276,7 @@ class DiverTracker:
         if sel.best is not None:
             c, R, sim = sel.best
             was_lost = tr.lost
-            if not self._guard(self._update, tr, c, R, stamp, refresh_sigmas, sim):
+            if not self._guard(self._update, tr, c, R, stamp, sim):
                 return False
             if was_lost:
                 self.stats["reacquisitions"] += 1
@@ -289,8 +287,8 @@ class DiverTracker:
         return False
 
     def _update(self, tr: Track, c: Candidate, R: np.ndarray, stamp: float,
-                refresh_sigmas: bool, sim: float = math.nan) -> None:
-        self.last_nis = ukf.update(tr.ukf, c, R, refresh_sigmas)
+                sim: float = math.nan) -> None:
+        self.last_nis = ukf.update(tr.ukf, c, R)
         self.stats["updates"] += 1
         if absorb(tr, c, stamp, sim, self.cfg):
             self.stats["acquisitions"] += 1

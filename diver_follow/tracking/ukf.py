@@ -69,12 +69,10 @@ def predict(ukf: UnscentedKalmanFilter, model: DiverMotionModel, dt: float, drif
     ukf.P = 0.5 * (ukf.P + ukf.P.T)
 
 
-def update(ukf: UnscentedKalmanFilter, c: Candidate, R: np.ndarray,
-           refresh_sigmas: bool) -> float:
+def update(ukf: UnscentedKalmanFilter, c: Candidate, R: np.ndarray) -> float:
     """Correct with candidate ``c``'s centre under noise ``R`` (px^2); returns the NIS.
-    ``refresh_sigmas``: no predict ran at this stamp, draw sigma points from the posterior."""
-    if refresh_sigmas:
-        ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)
+    A predict has run at this stamp (the tracker never updates twice at one stamp), so
+    the sigma points are the predicted ones."""
     ukf.update(np.array([c.x, c.y], dtype=float), R=R)
     ukf.P = 0.5 * (ukf.P + ukf.P.T)
     return float(ukf.y @ ukf.SI @ ukf.y)
