@@ -47,8 +47,10 @@ class ServoLoop:
     * ``on_steady_tick(steady, clock)``: the backstop for a local clock that stands still
       (``use_sim_time`` with no ``/clock``, a paused or ended ``/clock``): a node's timers
       then never fire and ``now`` never moves, so nothing would age. ``steady`` is a
-      monotonic clock that always runs. When no estimate with a newer stamp has come for
-      ``stale_timeout + ramp_down_time`` of steady time and ``clock`` has not moved past
+      monotonic clock that always runs (give ``on_estimate`` its reading too, so the time
+      counts from the estimate's arrival, not from the next steady tick). When no
+      estimate with a newer stamp has come for ``stale_timeout + ramp_down_time`` of
+      steady time and ``clock`` has not moved past
       where it was when the last one came, the controller and the estimate are dropped
       and the answer is zeros (mode "stale", counted in ``clock_stalls``) on every steady
       tick until a newer estimate comes or the clock moves, else None (the clock's own
@@ -79,7 +81,8 @@ class ServoLoop:
         self.ctl.set_config(cfg)
         self.timeline.guard.back_tolerance = cfg.stale_timeout
 
-    def on_estimate(self, est: Any, clock: float) -> Command | None:
+    def on_estimate(self, est: Any, clock: float,
+                    steady: float | None = None) -> Command | None:
         self._check_clock(clock)
         verdict = self.timeline.accept(est.stamp, clock)
         if verdict in ("stale", "outlier"):
@@ -91,6 +94,8 @@ class ServoLoop:
             self._newest = est.stamp
             self._fresh += 1
             self._stalled = False
+            if steady is not None and _finite(steady, clock):
+                self._mark = (self._fresh, steady, clock)   # the backstop counts from here
         elif self._stalled:      # a track the stall dropped, sent again: it stays dropped
             return Command.zero("stale" if self.ctl.enabled else "disabled")
         self.estimate = est

@@ -859,50 +859,57 @@ def test_a_clock_that_goes_back_zeroes_at_once():
 @pytest.mark.parametrize("repeat", [True, False])
 def test_a_clock_that_stands_still_is_backed_by_the_steady_clock(repeat):
     """use_sim_time with no (or a paused) /clock: the node's clock stands still, its
-    timer never fires and nothing ages. The steady backstop zeroes the command
-    stale_timeout + ramp_down_time after the last new track, whether the upstream stops
-    or keeps re-sending one track, and a re-sent track after that stays unused; a newer
-    track brings the servo back."""
+    timer never fires and nothing ages. The steady backstop (ticks every 0.25 s) zeroes
+    the command at its first tick more than stale_timeout + ramp_down_time after the last
+    new track arrived, whether the upstream stops or keeps re-sending one track, and a
+    re-sent track after that stays unused; a newer track brings the servo back."""
     cfg = default_config(enabled_at_start=True, yaw=dict(rate_limit=0.0))
     loop = ServoLoop(cfg)
     clock = 0.0          # sim time before any /clock: always 0
-    steady = 100.0
-    for k in range(20):
-        c = loop.on_estimate(est(1000.0 + 0.1 * k, x=0.7 * W), clock)
-        assert loop.on_steady_tick(steady, clock) is None
-        steady += 0.1
-    assert c.yaw != 0.0 and c.mode == "active"
+    events = [(100.0 + 0.1 * k, "est", 1000.0 + 0.1 * k) for k in range(20)]
+    last_new = events[-1][0]
+    if repeat:           # the upstream re-sends the last track at 10 Hz for 6 s
+        events += [(last_new + 0.1 * k, "est", 1000.0 + 1.9) for k in range(1, 60)]
+    events += [(100.07 + 0.25 * j, "tick", None) for j in range(32)]
     out = []
-    for k in range(60):       # 6 s of steady time: the upstream re-sends or is silent
-        if repeat:
-            c = loop.on_estimate(est(1000.0 + 1.9, x=0.7 * W), clock)
-            out.append((steady, "est", c))
-        out.append((steady, "steady", loop.on_steady_tick(steady, clock)))
-        steady += 0.1
-    deadline = 100.0 + 1.9 + cfg.stale_timeout + cfg.ramp_down_time + 0.1
-    late = [c for s, _, c in out if s > deadline + 0.15]
+    for steady, kind, stamp in sorted(events, key=lambda e: e[0]):
+        if kind == "est":
+            c = loop.on_estimate(est(stamp, x=0.7 * W), clock, steady)
+        else:
+            c = loop.on_steady_tick(steady, clock)
+        out.append((steady, kind, c))
+    active = [c for s, k, c in out if k == "est" and s <= last_new]
+    assert active[-1].yaw != 0.0 and active[-1].mode == "active"
+    deadline = last_new + cfg.stale_timeout + cfg.ramp_down_time
+    ticks = [(s, c) for s, k, c in out if k == "tick" and s > last_new]
+    assert all(c is None for s, c in ticks if s <= deadline)      # the backstop waits
+    first = next(s for s, c in ticks if c is not None)
+    assert deadline < first <= deadline + 0.25                   # then one tick at most
+    late = [c for s, _, c in out if s >= first]
     assert late and all(c is not None and c.yaw == 0.0 and c.surge == 0.0 for c in late), \
         sorted({(c.mode, c.yaw) for c in late if c is not None})
-    early = [c for s, kind, c in out if kind == "steady" and s < deadline - 0.15]
-    assert early and all(c is None for c in early)    # the backstop waits its time
     assert loop.counts()["clock_stalls"] == 1
-    c = loop.on_estimate(est(1000.0 + 2.0, x=0.7 * W), clock)
+    c = loop.on_estimate(est(1000.0 + 2.0, x=0.7 * W), clock, 110.0)
     assert c.mode == "active" and c.yaw != 0.0
 
 
 def test_the_steady_backstop_is_silent_while_the_clock_runs():
-    """With a clock that runs, at any rate (a bag replayed at a tenth of real time), the
-    steady backstop never answers: the clock's own timer keeps the watchdog."""
-    loop = ServoLoop(default_config(enabled_at_start=True, yaw=dict(rate_limit=0.0)))
-    steady = 0.0
-    for k in range(300):          # estimates 0.1 s apart in stamps and sim time, 1 s steady
-        clock = 0.1 * k
-        loop.on_estimate(est(1000.0 + 0.1 * k, x=0.7 * W), clock + 0.01)
-        for j in range(4):
-            assert loop.on_steady_tick(steady + 0.25 * j, clock + 0.01 + 0.02 * j) is None
-        steady += 1.0
-    assert loop.counts()["clock_stalls"] == 0
-
+    """A clock that runs, however slowly or coarsely (a bag replayed at a tenth of real
+    time with /clock published once a second): the steady backstop never answers, also
+    after the tracks stop, and the clock's own timer zeroes the command as usual."""
+    cfg = default_config(enabled_at_start=True, yaw=dict(rate_limit=0.0))
+    loop = ServoLoop(cfg)
+    out = []
+    for k in range(400):              # 100 s of steady time, steady ticks every 0.25 s
+        steady = 0.25 * k
+        clock = 0.1 * math.floor(steady)          # /clock: 0.1 s of sim time per second
+        if k % 4 == 0 and k < 200:                # a new track each second, then none
+            loop.on_estimate(est(1000.0 + clock, x=0.7 * W), clock + 0.001, steady)
+        out.append(loop.on_steady_tick(steady, clock + 0.001))
+        if k % 4 == 2:          # the node's timer, reading the same (stepwise) sim clock
+            tick = loop.on_tick(clock + 0.001)
+    assert all(c is None for c in out) and loop.counts()["clock_stalls"] == 0
+    assert tick is not None and tick.yaw == 0.0 and tick.mode in ("stale", "lost")
 
 
 def test_zeroing_every_gain_zeroes_the_axis():

@@ -229,6 +229,14 @@ def test_stop_sends_zeros_last(ros_context, executor, spin):
     assert h.cmds[n:] and all(h.yaw(c) == 0.0 and c.wrench.force.x == 0.0
                               for c in h.cmds[n:]), [h.yaw(c) for c in h.cmds[n:]]
     assert h.servo.last_command.mode == "stopped"
+    # tracks that still come while the executor spins (an embedding, a test) are not
+    # answered, and the enable service says why
+    n = len(h.cmds)
+    h.feed(spin, n=5, start=20)
+    assert len(h.cmds) == n
+    fut = h.cli.call_async(SetBool.Request(data=True))
+    assert spin(executor, fut.done, 5) and not fut.result().success
+    assert "stopped" in fut.result().message
 
 
 def test_a_clock_that_stands_still_still_zeroes(ros_context, executor, spin):
@@ -268,7 +276,8 @@ def test_a_refused_atomic_set_changes_nothing(ros_context, executor):
     assert not r.successful and "frame_id" in r.reason
     assert h.servo.ctl.config.yaw.kp == kp0 and h.servo.core_params.config.yaw.kp == kp0
     assert h.servo.get_parameter("yaw.kp").value == kp0
-    # refused by the core after the node table's part passed: that part is put back
+    # refused by the core's rules with a valid node-table key in the same set: neither
+    # lands (the put-back of a table applied before a refusing on_change: test_params)
     r = h.servo.set_parameters_atomically([Parameter("frame_id", value="odom"),
                                            Parameter("yaw.u_min", value=0.5),
                                            Parameter("yaw.u_max", value=0.1)])

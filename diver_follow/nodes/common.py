@@ -333,8 +333,9 @@ def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None
     ``scripts/`` block them from their first line, before the imports, and every thread
     started later inherits that) and are taken by ``StopSignals``' thread; rclpy installs
     no signal handler of its own. A stop at any moment (during start-up it waits until the
-    nodes exist) ends the spin, then, in this order: the nodes' own threads are stopped
-    and joined (``stop_work()``, where a node has one), the nodes leave the executor, the
+    nodes exist) ends the spin, then, in this order: the nodes' own work is stopped, last
+    node first (``stop_work()``, where a node has one: the servo's zeros, then the
+    detector's thread joined), the nodes leave the executor, the
     executor shuts down, the nodes are destroyed, and only then is the context shut down.
     Nothing publishes, takes or logs on a shut-down context; exit status 0, no traceback.
     """
@@ -376,7 +377,7 @@ def run_nodes(factories: Sequence[Callable], args=None, ready: str | None = None
         code = 2
     finally:
         stop.detach()
-        for node in nodes:
+        for node in reversed(nodes):    # the servo (last) first: its zeros go out at once
             stop_work = getattr(node, "stop_work", None)
             if stop_work is not None:
                 stop_work()

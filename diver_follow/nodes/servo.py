@@ -100,6 +100,10 @@ class ServoNode(Node):
         # (rate is read-only: the timer keeps its period)
 
     def _on_enable(self, request, response):
+        if self._stopped:
+            response.success = False
+            response.message = "servo stopped: it sends nothing more"
+            return response
         self.ctl.enable(bool(request.data))
         response.success = True
         response.message = "servo enabled" if request.data else "servo disabled: zeros"
@@ -120,6 +124,8 @@ class ServoNode(Node):
                              f"({self.callback_errors} so far): unexpected error {exc!r}")
 
     def _handle_track(self, msg):
+        if self._stopped:  # after the stop's zeros nothing more is sent
+            return
         try:
             t = wire.decode_track(msg)
         except wire.WireError as exc:
@@ -130,7 +136,7 @@ class ServoNode(Node):
                        image_h=t.image_h, vx=t.vx, vy=t.vy, range_proxy=t.range_proxy,
                        coasting=t.coasting, time_since_update=t.time_since_update)
         jumps, outliers = self.loop.timeline.guard.jumps, self.loop.timeline.guard.outliers
-        cmd = self.loop.on_estimate(est, now_sec(self))
+        cmd = self.loop.on_estimate(est, now_sec(self), time.monotonic())
         if self.loop.timeline.guard.outliers > outliers:
             self.log.log("warning", "outlier", f"track stamped {t.stamp:.3f} s dropped: a "
                          "lone outlier stamp (counted in stamp_outliers)")
