@@ -167,7 +167,8 @@ def test_the_prediction_timer_never_waits_past_predict_timeout():
     """The tracker's predict-only timer waits twice the spectra's smoothed interval before
     predicting, but never past ``predict_timeout`` (nor 1.5 timer periods when that is
     shorter), so one long pause in the stream cannot keep it silent; a clock gone back
-    is due at once."""
+    is not (the node then waits for the next spectra instead of re-sending the last
+    estimate)."""
     from diver_follow.nodes.tracker import prediction_due
 
     period, pt = 0.05, 0.5
@@ -178,8 +179,8 @@ def test_the_prediction_timer_never_waits_past_predict_timeout():
     assert not prediction_due(0.45, period, 2.37, pt)        # a pause left 2.37 s in it:
     assert prediction_due(0.5, period, 2.37, pt)             # still due at predict_timeout
     assert prediction_due(0.08, period, 2.37, 0.0)           # ... or 1.5 periods
-    assert prediction_due(-60.0, period, 0.1, pt)            # clock back
-    assert prediction_due(math.nan, period, 0.1, pt)
+    assert not prediction_due(-60.0, period, 0.1, pt)        # clock back: the node's
+    assert not prediction_due(math.nan, period, 0.1, pt)     # own rule
 
 
 def test_an_unexpected_error_in_spectra_skips_them_and_the_node_goes_on(

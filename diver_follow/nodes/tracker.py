@@ -49,11 +49,12 @@ def prediction_due(elapsed: float, period: float, interval: float | None,
     """Whether the predict-only timer publishes: ``elapsed`` s since the last spectra
     arrived, against twice their smoothed ``interval`` (at least 1.5 timer periods), but
     never waiting past ``predict_timeout`` (or 1.5 periods), so "coasting" is reported in
-    time whatever the stream did before; a negative ``elapsed`` (the clock went back) is
-    due. (Once one long pause in the stream, taken into the interval, kept the timer
-    silent for seconds and the track went from "tracking" to "lost" with no "coasting".)"""
+    time whatever the stream did before. (Once one long pause in the stream, taken into
+    the interval, kept the timer silent for seconds and the track went from "tracking"
+    to "lost" with no "coasting".) A negative or NaN ``elapsed`` is not due: the caller
+    handles a clock gone back."""
     if not elapsed >= 0.0:
-        return True
+        return False
     wait = max(1.5 * period, 2.0 * (interval or 0.0))
     return elapsed >= min(wait, max(1.5 * period, predict_timeout))
 
@@ -160,6 +161,16 @@ class TrackerNode(Node):
         if self._last_arrival is None:
             return
         clock = now_sec(self)
+        if clock < self._last_arrival:
+            # The clock went back (an NTP step, a bag looped with --clock): the mapping of
+            # this clock into the stamps is void, and predicting from it would send the
+            # old estimate again and again. Publish nothing until the next spectra.
+            self.log.log("info", "clock back", "the node's clock went back: predictions "
+                         "wait for the next spectra")
+            self._last_arrival = None
+            self._interval = None
+            self.clock.reset()
+            return
         if not prediction_due(clock - self._last_arrival,
                               1.0 / self.node_params.config.publish_rate, self._interval,
                               self.tracker.cfg.predict_timeout):
