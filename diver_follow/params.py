@@ -317,7 +317,8 @@ class ParamBinding:
     ``config`` is replaced atomically (one attribute assignment) after a change passes
     every rule; ``on_change(new_config, changed_names)`` is then called. The tables on one
     node share one on-set callback (``_on_set_all``): a set is checked against all of
-    them before any is applied, so a set refused in any part changes no part. A rejected change
+    them before any is applied, so a set refused in any part changes no part (an atomic
+    set is one set; ``set_parameters`` makes one per key). A rejected change
     returns ``SetParametersResult(successful=False, reason=...)`` naming the key and why,
     which is what ``ros2 param set`` prints.
 
@@ -391,9 +392,10 @@ def _on_set_all(node, params):
     """The one on-set callback of a node, over every ``ParamBinding`` on it: each table's
     part of the change is checked first, and only when all pass is any applied; a core
     that then refuses its part (its ``on_change`` raising) has the tables applied before
-    it put back. So a refused set, atomic or not, changes nothing (with one callback per
-    table, rclpy ran them in turn and a table accepted before another refused kept its
-    change while the set was reported failed)."""
+    it put back. So a refused set changes nothing (with one callback per table, rclpy ran
+    them in turn and a table accepted before another refused kept its change while the
+    set was reported failed). rclpy calls this once per set: once for all the keys of an
+    atomic set, once per key for ``set_parameters`` (``ros2 param set``/``load``)."""
     from rcl_interfaces.msg import SetParametersResult
 
     staged = []
