@@ -4,7 +4,8 @@
 ``Pipeline.step`` estimate (default parameters, the default detector mode): stamp (s),
 reported state, x, y (px), the 2x2 covariance (px^2), confidence and direction; and, from
 the same detector candidates, the tracker alone under the perturbations of ``run_variant``
-(lost and re-acquired, a hand-over, the 'velocity' model, dt = 0 and timer look-aheads),
+(lost and re-acquired, a hand-over, the 'velocity' model, frames sent twice and timer
+look-aheads),
 which reach the lifecycle the clean bags do not. The tracker must reproduce it: the same
 states and directions, floats within ``RTOL`` / ``ATOL``. Re-record only for an intended
 change of the tracker's (or the detector's) output:
@@ -79,8 +80,9 @@ def run_variant(variant: str, frames: list, default_rows: list) -> list:
     * ``handover``: candidates within 80 px of the default track dropped from 4 s to 12 s
       (the track's diver vanishes while another stays in view: a hand-over);
     * ``velocity``: the 4-D 'velocity' state model;
-    * ``repeat``: every 10th frame given twice (dt = 0) and a ``predict_to`` 50 ms after
-      each frame (the node's timer), both rows recorded.
+    * ``repeat``: every 10th frame given twice (the copy, at the filter's own stamp, is
+      no measurement: counted and unused) and a ``predict_to`` 50 ms after each frame
+      (the node's timer), both rows recorded.
     """
     overrides = {"state_model": "velocity"} if variant == "velocity" else {}
     trk = DiverTracker(TrackerConfig.from_values(overrides))
@@ -150,3 +152,23 @@ if __name__ == "__main__":
     if "--record" in sys.argv:
         record()
         print(f"recorded {FIXTURE}")
+
+
+@pytest.mark.parametrize("bag", VARIANTS["repeat"])
+def test_a_frame_given_twice_changes_nothing(bag):
+    """In the ``repeat`` variant every 10th frame is given twice and a timer look-ahead
+    follows every frame; neither is a measurement, so the tracker's answer at every frame
+    is the clean run's, and the copy's answer is the frame's own."""
+    clean = {r[0]: r for r in run_case("default", bag)}
+    by_stamp: dict = {}
+    for r in run_case("repeat", bag):
+        by_stamp.setdefault(r[0], []).append(r)
+    compared = 0
+    for stamp, want in clean.items():
+        rows = by_stamp[stamp]
+        for got in rows:
+            assert (got[1], got[8]) == (want[1], want[8]), f"at {stamp}: {got} != {want}"
+            np.testing.assert_allclose(_floats([got]), _floats([want]), rtol=RTOL,
+                                       atol=ATOL, equal_nan=True)
+        compared += len(rows)
+    assert compared > len(clean) + 10       # the copies were there and compared
