@@ -85,14 +85,23 @@ class RangeProxy:
 
 
 def load_node_params(path: str | Path | None, node: str) -> dict[str, Any]:
-    """``ros__parameters`` of one node from a ROS 2 parameter YAML (``{}`` if absent)."""
+    """``ros__parameters`` of one node from a ROS 2 parameter YAML (``{}`` if the file has
+    no block for it). The file is checked whole first, as ``diver-follow params --check``
+    does (``config_tables.check_file``: a misspelt key or node block, a wrong structure
+    or a bad value is a ParamError naming it), so the offline tools never run silently on
+    defaults the user did not mean."""
     if path is None:
         return {}
     import yaml
 
+    from diver_follow.config_tables import check_file
+
     p = Path(path)
+    if p.is_dir():
+        raise ParamError(f"parameter file {str(p)!r} is a directory")
     if not p.is_file():
         raise ParamError(f"parameter file {str(p)!r} does not exist")
+    check_file(p)
     try:
         doc = yaml.safe_load(p.read_text()) or {}
     except yaml.YAMLError as exc:

@@ -2,6 +2,7 @@
 and the nodes on a bag giving the same track as `diver-follow track` on that bag."""
 
 import csv
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -191,3 +192,104 @@ def test_reference_from_footage_loads_into_the_detector(footage, tmp_path):
     DirectionalDetector(reference=ref)  # accepted by the detector
     r = cli("reference", footage / "clip.mp4", "--roi", "1,2,3", check=False)
     assert r.returncode == 2 and "x,y,w,h" in r.stderr
+
+
+def _bad_inputs(footage, tmp):
+    """(args, what the one error line must say) for hostile inputs to the tools."""
+    track = tmp / "t.csv"
+    cli("track", footage / "clip.mp4", "--out", track, "--no-progress")
+    (tmp / "typo.yaml").write_text("detector:\n  ros__parameters:\n    windw_s: 2.0\n")
+    (tmp / "node.yaml").write_text("detecter:\n  ros__parameters:\n    window_s: 2.0\n")
+    (tmp / "nan.txt").write_text("1,1,nan,10,50,50,1,-1,-1,-1\n")
+    (tmp / "negw.txt").write_text("1,1,10,10,-5,50,1,-1,-1,-1\n")
+    (tmp / "frame0.txt").write_text("0,1,10,10,50,50,1,-1,-1,-1\n")
+    (tmp / "empty.csv").write_text(",".join(CSV_COLUMNS) + "\n")
+    (tmp / "badframe.csv").write_text(",".join(CSV_COLUMNS) + "\nx,0.0,searching,,,,\n")
+    (tmp / "outdir").mkdir()
+    mot = tmp / "ok.txt"
+    mot.write_text("1,1,10,10,50,50,1,-1,-1,-1\n")
+    return [
+        (["track", footage / "clip.mp4", "--params", tmp / "typo.yaml"], "windw_s"),
+        (["track", footage / "clip.mp4", "--params", tmp / "node.yaml"], "detecter"),
+        (["evaluate", track, "--gt", tmp / "nan.txt"], "line 1"),
+        (["evaluate", track, "--gt", tmp / "negw.txt"], "w and h above 0"),
+        (["evaluate", track, "--gt", tmp / "frame0.txt"], "from 1"),
+        (["evaluate", tmp / "empty.csv", "--gt", mot], "no track rows"),
+        (["evaluate", tmp / "badframe.csv", "--gt", mot], "line 2"),
+        (["evaluate", track, "--gt", mot, "--image-size", "0x0"], "image size"),
+        (["track", footage / "clip.mp4", "--out", tmp / "outdir", "--no-progress"],
+         "outdir"),
+        (["track", footage / "clip.mp4", "--out", "/dev/null/x.csv", "--no-progress"],
+         "/dev/null/x.csv"),
+    ]
+
+
+def test_hostile_inputs_give_one_clear_line(footage, tmp_path):
+    """Each bad input (a params file with a misspelt key or node block, ground truth with
+    a NaN or negative box or a frame 0 in MOT form, an empty or malformed track CSV, an
+    image size of 0, an output path that is a folder or cannot exist) stops the tool with
+    exit status 2 and one line that names what is wrong, never a traceback (several ran
+    on the defaults with status 0, or raised)."""
+    for args, needle in _bad_inputs(footage, tmp_path):
+        r = cli(*args, check=False)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.stderr[-800:])
+        assert needle in r.stderr, (args, r.stderr[-800:])
+
+
+def test_a_corrupt_frame_number_in_mot_truth_costs_nothing(footage, tmp_path):
+    """A MOT frame number of 999999999 (a corrupt line) is read as that frame, without
+    filling in the billion frames before it (that ran out of memory); the frames between
+    have no diver."""
+    from diver_follow.tools.evaluate import read_ground_truth
+
+    p = tmp_path / "gt.txt"
+    p.write_text("1,1,10,10,50,50,1,-1,-1,-1\n999999999,1,10,10,50,50,1,-1,-1,-1\n")
+    gt = read_ground_truth(p)
+    assert len(gt) == 2 and gt[0].boxes and gt[999999998].boxes
+    assert gt[5].boxes == [] and gt.get(5).boxes == [] and gt.get(10 ** 9) is None
+
+
+def test_evaluate_on_footage_uses_its_own_image_size(footage, tmp_path):
+    """The centre error as a fraction of the diagonal uses the footage's own size (it used
+    768x576 for every video): the generated clip at half size, with its truth halved."""
+    import json
+
+    import cv2
+
+    cap = cv2.VideoCapture(str(footage / "clip.mp4"))
+    ok, frame = cap.read()
+    h, w = frame.shape[0] // 2, frame.shape[1] // 2
+    small = tmp_path / "small.mp4"
+    out = cv2.VideoWriter(str(small), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (w, h))
+    while ok:
+        out.write(cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA))
+        ok, frame = cap.read()
+    out.release()
+    rows = list(csv.DictReader(open(footage / "clip.gt.csv")))
+    with open(tmp_path / "small.gt.csv", "w", newline="") as fh:
+        wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        wr.writeheader()
+        for r in rows:
+            wr.writerow({k: (f"{float(v) / 2:g}" if k in ("x", "y", "w", "h", "cx", "cy")
+                             and v not in ("", None) else v) for k, v in r.items()})
+    res = json.loads(cli("evaluate", small, "--json").stdout)
+    px, frac = res["centre_error_px"], res["centre_error_frac_diag"]
+    assert px and frac
+    assert frac["median"] == pytest.approx(px["median"] / math.hypot(w, h), rel=1e-6)
+
+
+def test_bag_truth_is_matched_by_stamp():
+    """A bag's /ground_truth is matched to the camera frames by header stamp: with the
+    first truth messages missing, every later frame still gets its own truth (by list
+    position each would have had the truth of a frame 20 later), and the gap is said."""
+    from types import SimpleNamespace as NS
+
+    from diver_follow.tools.evaluate import truth_by_stamp
+
+    def msg(k):
+        d = NS(box=(10.0 * k, 0.0, 5.0, 5.0), centre=(10.0 * k + 2.5, 2.5))
+        return NS(stamp=100.0 + 0.1 * k, truth=NS(divers=[d]))
+    rows = [{"frame": str(k), "stamp": f"{100.0 + 0.1 * k:.6f}"} for k in range(50)]
+    gt = truth_by_stamp([msg(k) for k in range(20, 50)], rows)
+    assert sorted(gt) == list(range(20, 50))
+    assert all(gt[k].boxes == [(10.0 * k, 0.0, 5.0, 5.0)] for k in range(20, 50))

@@ -11,7 +11,6 @@ import argparse
 import contextlib
 import json
 import sys
-import tempfile
 from pathlib import Path
 
 from diver_follow import footage
@@ -25,7 +24,8 @@ from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, build_refere
 from diver_follow.tools import dataset, kickrate, separation
 from diver_follow.tools.bench import run_bench, setup_peer_venv
 from diver_follow.tools.evaluate import (EvalError, evaluate, format_report, plot_error,
-                                         read_ground_truth, read_track_csv, write_json)
+                                         read_ground_truth, read_track_csv, truth_by_stamp,
+                                         write_json)
 from diver_follow.tools.offline import detector_window, run_track
 from diver_follow.tools.results import results_table
 from diver_follow.tools.sources import SourceError, open_source, truth_candidates, truth_file
@@ -189,7 +189,9 @@ def main(argv=None) -> int:
     except (SourceError, BagError, EvalError, ParamError) as exc:
         print(f"diver-follow {args.cmd}: error: {exc}", file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
+    except (OSError, ValueError) as exc:
+        # a path that cannot be read or written (a directory, no permission, /dev/null/x),
+        # a value no option check caught: one line, not a traceback
         print(f"diver-follow {args.cmd}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -205,6 +207,10 @@ def cmd_track(a):
     s = run.summary()
     acq = s["time_to_first_acquisition_s"]
     print(f"frames: {s['frames']}  speed: {s['processing_fps']:.0f} frames/s")
+    if s["duplicate_frames"]:
+        print(f"warning: {s['duplicate_frames']} frames repeated the stamp of the frame "
+              "before them and were not used (a bag recorded with one stamp?)",
+              file=sys.stderr)
     print("first acquisition: " + (f"{acq:.2f} s after the first full window"
                                    if acq is not None else "never"))
     print(f"tracking: {100 * s['fraction_tracking']:.1f}% of frames")
@@ -213,17 +219,13 @@ def cmd_track(a):
     return 0
 
 
-def _gt_for(source: str, gt_path, tmp_dir: Path):
-    """The ground-truth file for ``source``: ``--gt``; a bag's /ground_truth topic; for
-    other footage the first of ``sources.truth_candidates`` that exists."""
+def _gt_for(source: str, gt_path):
+    """The ground-truth file for footage that is no bag: ``--gt``, else the first of
+    ``sources.truth_candidates`` that exists (a bag's own truth: ``truth_by_stamp``)."""
     if gt_path:
         return gt_path
     p = Path(source)
     src = open_source(p)
-    if src.kind == "bag":
-        out = tmp_dir / "ground_truth.csv"
-        footage.write_truth_csv(out, read_truth(p))
-        return out
     found = truth_file(src)
     if found is None:
         raise EvalError(f"--gt is needed: no ground truth found for {p} (looked for "
@@ -232,26 +234,27 @@ def _gt_for(source: str, gt_path, tmp_dir: Path):
 
 
 def cmd_evaluate(a):
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        size = a.image_size
-        window = detector_window(a.params)
-        if a.source.endswith(".csv"):
-            rows = read_track_csv(a.source)
-            if a.gt is None:
-                raise EvalError("--gt is needed with a track CSV")
-            gt_path = a.gt
-        else:
-            # footage's truth file is looked for before the (long) tracking run; a bag's
-            # own truth after it, so that a broken bag is reported as footage first
-            is_bag = open_source(a.source, fps=a.fps).kind == "bag"
-            gt_path = None if is_bag else _gt_for(a.source, a.gt, tmp)
-            run = run_track(a.source, None, params=a.params, fps=a.fps, progress=False)
-            rows = run.rows
-            if gt_path is None:
-                gt_path = _gt_for(a.source, a.gt, tmp)
-        res = evaluate(rows, read_ground_truth(gt_path), image_size=size or (768, 576),
-                       window_s=window)
+    size = a.image_size
+    window = detector_window(a.params)
+    gt = None
+    if a.source.endswith(".csv"):
+        rows = read_track_csv(a.source)
+        if a.gt is None:
+            raise EvalError("--gt is needed with a track CSV")
+        gt_path = a.gt
+    else:
+        # footage's truth file is looked for before the (long) tracking run; a bag's own
+        # truth after it, so that a broken bag is reported as footage first
+        is_bag = open_source(a.source, fps=a.fps).kind == "bag"
+        gt_path = a.gt if is_bag else _gt_for(a.source, a.gt)
+        run = run_track(a.source, None, params=a.params, fps=a.fps, progress=False)
+        rows = run.rows
+        size = size or run.image_size
+        if gt_path is None:   # a bag's own /ground_truth, matched to its frames by stamp
+            gt = truth_by_stamp(read_truth(Path(a.source)), rows, a.source)
+    if gt is None:
+        gt = read_ground_truth(gt_path)
+    res = evaluate(rows, gt, image_size=size or (768, 576), window_s=window)
     if a.plot:
         plot_error(res, a.plot)
     print(write_json(res) if a.json else format_report(res))

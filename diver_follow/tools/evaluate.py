@@ -52,6 +52,53 @@ def truth_frames(frames_truth) -> dict[int, GTFrame]:
             for i, t in enumerate(frames_truth)}
 
 
+class MOTFrames(dict):
+    """A MOTChallenge file's frames (0-based index -> GTFrame): a frame up to the last one
+    listed that has no line has no diver (an empty GTFrame, made when asked for, not
+    stored: a corrupt frame number of 1e9 once filled in a billion of them)."""
+
+    def __init__(self, frames: dict, last: int):
+        super().__init__(frames)
+        self.last = last
+
+    def __missing__(self, key):
+        if isinstance(key, int) and 0 <= key <= self.last:
+            return GTFrame([], [])
+        raise KeyError(key)
+
+    def get(self, key, default=None):
+        try:
+            return self[key]
+        except KeyError:
+            return default
+
+
+def truth_by_stamp(truth_msgs, track_rows, source="the bag") -> dict[int, GTFrame]:
+    """Ground truth for the frames of ``track_rows`` from a bag's ``/ground_truth``
+    messages (``bags.read_truth``: each with ``stamp`` and ``truth``), matched by header
+    stamp (to the microsecond), not by position: a truth or camera message missing from
+    the bag would otherwise shift every later frame's truth. A frame without a truth
+    message is left out (no truth for it) and said on stderr; EvalError when none
+    matches."""
+    import sys
+
+    by_us = {int(round(float(m.stamp) * 1e6)): m.truth for m in truth_msgs}
+    out: dict[int, GTFrame] = {}
+    for r in track_rows:
+        t = by_us.get(int(round(float(r["stamp"]) * 1e6)))
+        if t is not None:
+            out[int(r["frame"])] = GTFrame([tuple(d.box) for d in t.divers],
+                                           [tuple(d.centre) for d in t.divers])
+    if track_rows and not out:
+        raise EvalError(f"{source}: no /ground_truth message has the stamp of a camera frame")
+    missing, unused = len(track_rows) - len(out), len(by_us) - len(out)
+    if missing or unused:
+        print(f"warning: {source}: {missing} camera frames have no /ground_truth message of "
+              f"their stamp (not scored) and {unused} /ground_truth messages no camera frame",
+              file=sys.stderr)
+    return out
+
+
 def read_ground_truth(path) -> dict[int, GTFrame]:
     """Ground truth by 0-based frame index from a generator CSV or a MOTChallenge file
     (see the module docstring); EvalError naming the file and line if it cannot be read."""
@@ -73,33 +120,45 @@ def read_ground_truth(path) -> dict[int, GTFrame]:
             need = {"frame", "id", "x", "y", "w", "h"}
             if not need <= set(rows.fieldnames or []):
                 raise EvalError(f"{p}: header lacks {sorted(need - set(rows.fieldnames))}")
-            for r in rows:
+            for n, r in enumerate(rows, start=2):
                 f = int(r["frame"])
+                if f < 0:
+                    raise EvalError(f"{p}: line {n}: frame {f} (frames count from 0)")
                 g = out.setdefault(f, GTFrame([], []))
                 if r["id"].strip() == "":
                     continue
-                x, y, w, h = (float(r[k]) for k in ("x", "y", "w", "h"))
+                x, y, w, h = _box(p, n, (float(r[k]) for k in ("x", "y", "w", "h")))
                 g.boxes.append((x, y, w, h))
                 cx = float(r["cx"]) if r.get("cx") not in (None, "") else x + w / 2
                 cy = float(r["cy"]) if r.get("cy") not in (None, "") else y + h / 2
                 g.centres.append((cx, cy))
         else:  # MOTChallenge: frame,id,x,y,w,h,... 1-based frames
-            last = 0
-            for ln in lines:
+            for n, ln in enumerate(lines, start=1):
                 v = ln.split(",")
                 if len(v) < 6:
-                    raise EvalError(f"{p}: MOT row needs at least 6 columns: {ln!r}")
-                f = int(float(v[0])) - 1
-                x, y, w, h = (float(s) for s in v[2:6])
+                    raise EvalError(f"{p}: line {n}: a MOT row needs at least 6 columns: "
+                                    f"{ln!r}")
+                f1 = float(v[0])
+                if not (math.isfinite(f1) and f1 == int(f1) and f1 >= 1):
+                    raise EvalError(f"{p}: line {n}: frame {v[0].strip()!r} (MOT frames are "
+                                    "whole numbers from 1)")
+                f = int(f1) - 1
+                x, y, w, h = _box(p, n, (float(s) for s in v[2:6]))
                 g = out.setdefault(f, GTFrame([], []))
                 g.boxes.append((x, y, w, h))
                 g.centres.append((x + w / 2, y + h / 2))
-                last = max(last, f)
-            for f in range(last + 1):
-                out.setdefault(f, GTFrame([], []))
+            out = MOTFrames(out, max(out))
     except (ValueError, KeyError) as exc:
         raise EvalError(f"{p}: malformed ground truth ({exc})") from None
     return out
+
+
+def _box(path, line: int, values) -> tuple[float, float, float, float]:
+    x, y, w, h = values
+    if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 0 or h <= 0:
+        raise EvalError(f"{path}: line {line}: box x, y, w, h = {x:g}, {y:g}, {w:g}, {h:g} "
+                        "(finite, with w and h above 0)")
+    return x, y, w, h
 
 
 def read_track_csv(path) -> list[dict]:
@@ -107,10 +166,21 @@ def read_track_csv(path) -> list[dict]:
     p = Path(path)
     if not p.is_file():
         raise EvalError(f"{p}: track CSV not found")
-    with open(p, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if rows and not {"frame", "stamp", "state", "x", "y"} <= set(rows[0]):
+    try:
+        with open(p, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise EvalError(f"{p}: cannot read the track CSV ({exc})") from None
+    if not rows:
+        raise EvalError(f"{p}: no track rows (an empty file or a header alone)")
+    if not {"frame", "stamp", "state", "x", "y"} <= set(rows[0]):
         raise EvalError(f"{p}: not a diver-follow track CSV (columns {list(rows[0])})")
+    for n, r in enumerate(rows, start=2):
+        try:
+            r["frame"] = str(int(r["frame"]))
+        except (TypeError, ValueError):
+            raise EvalError(f"{p}: line {n}: frame {r['frame']!r} is not a whole number") \
+                from None
     return rows
 
 
@@ -147,6 +217,10 @@ def evaluate(track_rows: list[dict], gt: dict[int, GTFrame], image_size=(768, 57
     """Score ``track_rows`` against ``gt`` (frames matched by index); the metrics of the
     module docstring, in px, s and fractions (``image_size`` (w, h) px for the diagonal,
     ``window_s`` s the detector's window). Keys starting with ``_`` are series for plots."""
+    if not track_rows:
+        raise EvalError("no track rows to score")
+    if not (len(image_size) == 2 and all(math.isfinite(v) and v >= 1 for v in image_size)):
+        raise EvalError(f"image size {image_size}: need a width and a height of at least 1")
     diag = math.hypot(*image_size)
     frames = [int(r["frame"]) for r in track_rows]
     stamps = np.array([_num(r["stamp"]) for r in track_rows])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -43,6 +44,8 @@ class TrackRun:
     first_stamp: float | None = None
     window_s: float = 1.5            # the detector's window (s) in this run
     kick_band: tuple | None = None   # (low, high) Hz of the detector's kick band
+    image_size: tuple | None = None  # (w, h) px of the first frame
+    duplicate_frames: int = 0        # frames repeating the previous stamp (not used)
 
     @property
     def fps(self) -> float:
@@ -54,6 +57,7 @@ class TrackRun:
                                    [r["state"] == "tracking" for r in self.rows],
                                    self.window_s)
         return {"frames": self.frames,
+                "duplicate_frames": self.duplicate_frames,
                 "time_to_first_acquisition_s": acq,
                 "fraction_tracking": tracking / self.frames if self.frames else 0.0,
                 "processing_fps": self.fps}
@@ -101,7 +105,12 @@ def _fmt(v: float) -> str:
 def run_track(source_path, out_csv=None, params=None, fps=None, topic=None, video=None,
               plot=None, progress=None, limit=None) -> TrackRun:
     """``run_frames`` on footage (a bag, video or image folder, ``sources.open_source``);
-    writes the track CSV, video and plot where paths are given; returns the run."""
+    writes the track CSV, video and plot where paths are given (each checked before the
+    run: a folder, or a place no file can be made, is an OSError naming it); returns the
+    run."""
+    for path, what in ((out_csv, "track CSV"), (video, "video"), (plot, "plot")):
+        if path is not None:
+            check_writable(path, what)
     src = open_source(source_path, fps=fps, topic=topic)
     total = None
     if src.kind == "bag":
@@ -145,6 +154,7 @@ def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
             run.frames += 1
             if run.first_stamp is None:
                 run.first_stamp = stamp
+                run.image_size = (int(img.shape[1]), int(img.shape[0]))
             if out.spectra is not None and run.first_window_stamp is None:
                 run.first_window_stamp = stamp
             if est.state == "tracking" and run.first_acquired_stamp is None:
@@ -168,7 +178,22 @@ def run_frames(frames, params=None, video=None, video_fps=10.0, progress=None,
         if writer is not None:
             writer.release()
     run.seconds = time.perf_counter() - t0
+    run.duplicate_frames = pipe.detector.duplicate_frames
     return run
+
+
+def check_writable(path, what: str = "output") -> None:
+    """OSError naming ``path`` unless a file can be written there (its folders are made)."""
+    p = Path(path)
+    if p.is_dir():
+        raise IsADirectoryError(f"{p}: is a folder; the {what} is written to a file")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"{p}: the {what} cannot be written there "
+                      f"({exc.strerror or exc})") from None
+    if not os.access(p.parent, os.W_OK):
+        raise PermissionError(f"{p}: the {what} cannot be written there (no permission)")
 
 
 def write_csv(path, rows):

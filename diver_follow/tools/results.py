@@ -12,16 +12,17 @@ from pathlib import Path
 from diver_follow.bags import iter_images, read_truth
 from diver_follow.footage import SCENES, render_scene
 from diver_follow.pipeline import share_file
-from diver_follow.tools.evaluate import evaluate, truth_frames
+from diver_follow.tools.evaluate import evaluate, truth_by_stamp, truth_frames
 from diver_follow.tools.offline import detector_window, run_frames
 
 
 def score_bag(bag: Path, params=None) -> dict:
     """``evaluate.evaluate`` of the offline pipeline on a bag against its /ground_truth."""
-    truth = [f.truth for f in read_truth(bag)]
+    truth = read_truth(bag)
     frames = ((i, s, img) for i, (s, img, _) in enumerate(iter_images(bag)))
     run = run_frames(frames, params=params)
-    return evaluate(run.rows, truth_frames(truth), window_s=detector_window(params))
+    return evaluate(run.rows, truth_by_stamp(truth, run.rows, str(bag)),
+                    window_s=detector_window(params))
 
 
 def score_scene(name: str, seconds: float, seed: int = 2, fps: float = 10.0,

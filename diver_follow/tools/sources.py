@@ -8,6 +8,7 @@ user can act on (never a traceback).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -57,6 +58,7 @@ class Source:
         if not fps or fps <= 0 or not np.isfinite(fps):
             cap.release()
             raise SourceError(f"{self.path}: the video has no frame rate; pass --fps")
+        listed = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         i = 0
         try:
             while True:
@@ -69,6 +71,10 @@ class Source:
             cap.release()
         if i == 0:
             raise SourceError(f"{self.path}: no frame could be decoded")
+        if listed - i >= 2:   # (containers may count one frame more than they hold)
+            print(f"warning: {self.path}: {i} of the {listed} frames the container lists "
+                  f"could be decoded (truncated or damaged?); the run ends at frame {i - 1}",
+                  file=sys.stderr)
 
     def _image_frames(self):
         files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_EXTS)
