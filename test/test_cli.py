@@ -293,3 +293,14 @@ def test_bag_truth_is_matched_by_stamp():
     gt = truth_by_stamp([msg(k) for k in range(20, 50)], rows)
     assert sorted(gt) == list(range(20, 50))
     assert all(gt[k].boxes == [(10.0 * k, 0.0, 5.0, 5.0)] for k in range(20, 50))
+
+
+@pytest.mark.parametrize("args", [["--duration", "0"], ["--duration", "nan"], ["--fps", "0"],
+                                  ["--fps", "nan"], ["--scene", "bogus"]])
+def test_synth_refuses_what_makes_no_footage(tmp_path, args):
+    """synth with no frames to make (a duration of 0, a rate of 0 or NaN, an unknown
+    scene) stops with status 2 and one line; it wrote nothing and said so with status 0,
+    or raised."""
+    r = cli("synth", "--out", tmp_path / "s.mp4", *args, check=False)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-800:]
+    assert "synth: error" in r.stderr

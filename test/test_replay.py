@@ -175,3 +175,16 @@ def test_ctrl_c_on_replay_exits_0_with_its_summary(sig):
     assert proc.returncode == 0, (out, err)
     assert "messages" in out and "stopped by signal" in out
     assert "Traceback" not in err and "RCLError" not in err, err
+
+
+@pytest.mark.parametrize("start", [1e6, -1.0, float("nan"), float("inf")])
+def test_a_start_beyond_the_bag_is_refused(small_bag, ros_context, start):
+    """``--start`` past the bag's end (or negative, NaN, inf) is refused with the bag's
+    length: it once published nothing with status 0, and with --loop spun for ever."""
+    from diver_follow.bags import BagError
+
+    with pytest.raises(BagError, match="the bag is .* s long"):
+        BagPlayer(small_bag, start=start, loop=True, context=ros_context)
+    p = BagPlayer(small_bag, start=0.0, context=ros_context)   # the start of a bag is fine
+    p.close()
+    p.destroy_node()

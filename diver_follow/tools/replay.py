@@ -16,6 +16,7 @@ are reported at the end, and the bag is closed cleanly on Ctrl-C.
 from __future__ import annotations
 
 import importlib
+import math
 import signal
 import threading
 import time
@@ -84,6 +85,13 @@ class BagPlayer(Node):
         self.decompress = decompress
         self.stop_event = threading.Event()
         self.reader = open_bag(self.bag)
+        length = self.reader.duration_ns * 1e-9
+        if not (math.isfinite(self.start) and 0.0 <= self.start and
+                (self.start == 0.0 or self.start < length)):
+            self.reader.close()
+            raise BagError(f"--start {start} s: the bag is {length:.3f} s long (need 0 <= "
+                           "start < its length; nothing would be played, and with --loop "
+                           "for ever)")
         wanted = [t for t in self.reader.topics if topics is None or t in topics]
         if not wanted:
             raise BagError(f"{self.bag}: none of the topics {topics} is in the bag "

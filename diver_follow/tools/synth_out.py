@@ -3,6 +3,7 @@ always with its ground truth (in the bag's /ground_truth topic, or a CSV beside)
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
@@ -16,6 +17,10 @@ def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool =
     a bag folder (truth on /ground_truth), an .mp4/.avi (truth in ``<out>.gt.csv``) or,
     with ``images``, PNG frames plus ``ground_truth.csv``. Returns the frame count."""
     get_scene(scene)  # a clear error for an unknown scene name, before any work
+    if not (fps > 0 and math.isfinite(fps)):
+        raise ValueError(f"--fps must be a positive number, got {fps}")
+    if duration is not None and not (duration > 0 and math.isfinite(duration)):
+        raise ValueError(f"--duration must be a positive number of seconds, got {duration}")
     out = Path(out)
     frames = render_scene(scene, seed=seed, fps=fps, duration=duration)
     if images:
@@ -38,8 +43,9 @@ def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool =
                     raise OSError(f"{out}: OpenCV cannot write this video")
             writer.write(f.image)
             kept.append(Frame(f.index, f.stamp, None, f.truth))  # truth only, no pixels
-        if writer is not None:
-            writer.release()
+        if writer is None:
+            raise ValueError(f"{out}: no frames to write (scene {scene!r}, {duration} s)")
+        writer.release()
         write_truth_csv(out.with_suffix(".gt.csv"), kept)
         return len(kept)
     counts = write_scene_bag(out, frames, scene=scene, seed=seed)
