@@ -47,6 +47,22 @@ def log_emitter(node):
     return emit
 
 
+def handle_guarded(node, handler: Callable, msg, what: str) -> None:
+    """``handler(msg)`` with numpy's warnings sent to ``node.log`` (a ``LogLimiter``);
+    any exception skips that one message: counted in ``node.callback_errors`` and logged
+    (limited), so one message never takes the node down. After a stop (the context shut
+    down) a failure is silent."""
+    with node.log.warnings_to_log(node.get_name()):
+        try:
+            handler(msg)
+        except Exception as exc:  # noqa: BLE001 - one message never takes the node down
+            if not node.context.ok():
+                return  # shutting down (a signal): the publishers' context is gone
+            node.callback_errors += 1
+            node.log.log("error", "unexpected", f"{what} message skipped "
+                         f"({node.callback_errors} so far): unexpected error {exc!r}")
+
+
 def header_at(stamp_sec: float, frame_id: str):
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header

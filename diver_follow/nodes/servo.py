@@ -46,8 +46,9 @@ from diver_follow import wire
 from diver_follow.config_tables import SERVO_NODE_PARAMS, ServoNodeConfig
 from diver_follow.control import SERVO_PARAMS, Command, Estimate, ServoConfig, ServoLoop
 from diver_follow.loglimit import LogLimiter
-from diver_follow.nodes.common import (COMMAND_QOS, STREAM_QOS, diagnostic, header_at,
-                                       log_emitter, now_sec, run_node, take_directly)
+from diver_follow.nodes.common import (COMMAND_QOS, STREAM_QOS, diagnostic,
+                                       handle_guarded, header_at, log_emitter, now_sec,
+                                       run_node, take_directly)
 from diver_follow.params import ParamBinding, warn_unknown_parameters
 
 #: period (s, steady clock) of the backstop for a node clock that stands still: the zeros
@@ -112,16 +113,8 @@ class ServoNode(Node):
         return response
 
     def _on_track(self, msg):
-        with self.log.warnings_to_log("servo"):  # numpy warnings: to the log, limited
-            try:
-                self._handle_track(msg)
-            except Exception as exc:  # noqa: BLE001 - one message never takes the node down
-                if not self.context.ok():
-                    return  # shutting down (a signal): the publishers' context is gone
-                # the message is not used: the timer and its watchdog go on from the last
-                self.callback_errors += 1
-                self.log.log("error", "unexpected", f"track message skipped "
-                             f"({self.callback_errors} so far): unexpected error {exc!r}")
+        # a message that fails is not used: the timer and its watchdog go on from the last
+        handle_guarded(self, self._handle_track, msg, "track")
 
     def _handle_track(self, msg):
         if self._stopped:  # after the stop's zeros nothing more is sent

@@ -35,8 +35,9 @@ from sensor_msgs.msg import PointCloud2
 from diver_follow import wire
 from diver_follow.config_tables import TRACKER_NODE_PARAMS, TrackerNodeConfig
 from diver_follow.loglimit import LogLimiter
-from diver_follow.nodes.common import (STREAM_QOS, diagnostic, header_at, log_emitter,
-                                       now_sec, replace_timer, run_node, take_directly)
+from diver_follow.nodes.common import (STREAM_QOS, diagnostic, handle_guarded, header_at,
+                                       log_emitter, now_sec, replace_timer, run_node,
+                                       take_directly)
 from diver_follow.params import ParamBinding, warn_unknown_parameters
 from diver_follow.pipeline import RangeProxy, candidates_from_spectra
 from diver_follow.stamps import StampClock
@@ -107,15 +108,7 @@ class TrackerNode(Node):
             self.timer = replace_timer(self, self.timer, cfg.publish_rate, self._on_timer)
 
     def _on_spectra(self, msg):
-        with self.log.warnings_to_log("tracker"):  # numpy warnings: to the log, limited
-            try:
-                self._handle_spectra(msg)
-            except Exception as exc:  # noqa: BLE001 - one message never takes the node down
-                if not self.context.ok():
-                    return  # shutting down (a signal): the publishers' context is gone
-                self.callback_errors += 1
-                self.log.log("error", "unexpected", f"spectra message skipped "
-                             f"({self.callback_errors} so far): unexpected error {exc!r}")
+        handle_guarded(self, self._handle_spectra, msg, "spectra")
 
     def _handle_spectra(self, msg):
         try:
