@@ -304,3 +304,19 @@ def test_synth_refuses_what_makes_no_footage(tmp_path, args):
     r = cli("synth", "--out", tmp_path / "s.mp4", *args, check=False)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-800:]
     assert "synth: error" in r.stderr
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["synth", "--out", "s.mkv"], "not '.mkv'"),
+    (["kick-rate", "--footage", ".", "--window", "0"], "--window: must be a positive"),
+    (["results", "--footage", ".", "--roc-seconds", "nan"], "--roc-seconds: must be"),
+    (["replay", "bags/pool", "--start", "-1"], "--start: must be a number of at least 0"),
+    (["track", "bags/pool", "--fps", "inf"], "--fps: must be a positive"),
+])
+def test_options_out_of_range_are_refused_by_name(args, needle):
+    """A rate, duration or window of 0, NaN or inf, a negative offset, and a video suffix
+    synth cannot write are refused naming the option (several were accepted: a window of
+    0, a 'video' s.mkv written as a bag folder)."""
+    r = cli(*args, check=False)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-800:]
+    assert needle in r.stderr, r.stderr[-800:]

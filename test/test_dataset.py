@@ -91,6 +91,12 @@ def test_discovery_frame_rates_and_errors(tmp_path):
     (root / "a_frames" / "fps.txt").write_text("15\n")
     assert (discover_clips(root)[0].fps, discover_clips(root)[0].fps_from) == (15.0, "fps.txt")
     assert [s for _, s, _ in discover_clips(root)[0].frames()] == [0.0, 1 / 15, 2 / 15]
+    for bad in ("1e300", "0", "nan", "inf", "-5"):   # a typo is no camera's frame rate
+        (root / "a_frames" / "fps.txt").write_text(bad + "\n")
+        with pytest.raises(DatasetError, match="fps.txt: frame rate must be above 0 and at "
+                                               "most 1000"):
+            discover_clips(root)
+    (root / "a_frames" / "fps.txt").write_text("15\n")
     (root / "notes").mkdir()                     # neither footage nor gt.txt: not a clip
     assert len(discover_clips(root)) == 1
     (root / "b").mkdir()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -30,6 +31,28 @@ from diver_follow.tools.offline import detector_window, run_track
 from diver_follow.tools.results import results_table
 from diver_follow.tools.sources import SourceError, open_source, truth_candidates, truth_file
 from diver_follow.tools.synth_out import write_synth
+
+
+def _positive(text: str) -> float:
+    """argparse type: a finite number above 0 (a rate, a duration, a frame rate)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return v
+
+
+def _non_negative(text: str) -> float:
+    """argparse type: a finite number of at least 0 (an offset)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be a number of at least 0, got {text!r}")
+    return v
 
 
 def _roi(text: str):
@@ -62,14 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default out/demo, with --sim out/demo_sim)")
     s.add_argument("--record-camera", action="store_true",
                    help="also record the camera images (large; off by default)")
-    s.add_argument("--duration", type=float, default=None, help="sim seconds (with --sim)")
-    s.add_argument("--rate", type=float, default=1.0, help="replay rate factor")
+    s.add_argument("--duration", type=_positive, default=None, help="sim seconds (with --sim)")
+    s.add_argument("--rate", type=_positive, default=1.0, help="replay rate factor")
 
     s = sub.add_parser("track", help="detector + tracker on a bag, video or image folder")
     s.add_argument("source")
     s.add_argument("--out", default=None, help="track CSV (default: <source name>.track.csv)")
     s.add_argument("--params", default=None, help="parameter YAML (the nodes' format)")
-    s.add_argument("--fps", type=float, default=None, help="frame rate for video/images")
+    s.add_argument("--fps", type=_positive, default=None, help="frame rate for video/images")
     s.add_argument("--topic", default=None, help="camera topic in a bag (default: found)")
     s.add_argument("--video", default=None, help="write annotated footage (.mp4)")
     s.add_argument("--plot", default=None, help="write the track/spectra plot (.png)")
@@ -81,21 +104,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gt", default=None, help="ground-truth CSV (generator or MOTChallenge); "
                    "default: the bag's /ground_truth topic")
     s.add_argument("--params", default=None)
-    s.add_argument("--fps", type=float, default=None)
+    s.add_argument("--fps", type=_positive, default=None)
     s.add_argument("--image-size", type=_size, default=None, help="WxH (for a track CSV)")
     s.add_argument("--json", action="store_true", help="print JSON")
     s.add_argument("--plot", default=None, help="error-over-time plot (.png)")
 
     s = sub.add_parser("results", help="evaluate every shipped bag and generated scene type "
                        "(the README's results table), or with --footage a folder of clips")
-    s.add_argument("--seconds", type=float, default=20.0, help="generated scene length")
+    s.add_argument("--seconds", type=_positive, default=20.0, help="generated scene length")
     s.add_argument("--json", action="store_true", help="print JSON instead of Markdown")
     s.add_argument("--params", default=None, help="parameter YAML (the nodes' format)")
     s.add_argument("--footage", default=None, metavar="DIR",
                    help="score every clip folder in DIR (clip.mp4 or frames/, gt.txt in "
                    "MOTChallenge format, empty = no diver) with this detector and the "
                    "baselines (the paper's two modes, an always-centre tracker)")
-    s.add_argument("--fps", type=float, default=None,
+    s.add_argument("--fps", type=_positive, default=None,
                    help="with --footage: frame rate for clips that state none (no fps.txt, "
                    "no 'fps: N' in info.md, not in the video)")
     s.add_argument("--out", default=None, metavar="OUT.md", help="also write the Markdown "
@@ -103,12 +126,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--roc", default=None, metavar="ROC.png",
                    help="with --footage: plot score distributions and ROC curves per cue "
                    "(clips and generated scenes) and add AUCs and thresholds to the table")
-    s.add_argument("--roc-seconds", type=float, default=8.0,
+    s.add_argument("--roc-seconds", type=_positive, default=8.0,
                    help="length of each generated scene in the ROC (s)")
     s.add_argument("--every", type=int, default=1, metavar="N",
                    help="with --footage: keep every N-th frame of each clip (its frame rate / "
                    "N): how the result depends on the camera's frame rate")
-    s.add_argument("--scale", type=float, default=1.0, metavar="F",
+    s.add_argument("--scale", type=_positive, default=1.0, metavar="F",
                    help="with --footage: resize every frame (and box) by F: how the result "
                    "depends on the image size")
     s.add_argument("--starts", type=int, default=1, metavar="K",
@@ -120,15 +143,15 @@ def build_parser() -> argparse.ArgumentParser:
                        "a folder of clips (box-following crops, spectrum over its 1/f fit)")
     s.add_argument("--footage", required=True, metavar="DIR", help="clip folders as for "
                    "results --footage")
-    s.add_argument("--window", type=float, default=6.0, help="analysis window (s)")
+    s.add_argument("--window", type=_positive, default=6.0, help="analysis window (s)")
     s.add_argument("--json", action="store_true", help="print JSON")
 
     s = sub.add_parser("synth", help="generate SYNTHETIC dive footage with ground truth")
     s.add_argument("--list", action="store_true", help="list scene types")
     s.add_argument("--scene", default="pool_across")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--fps", type=float, default=10.0)
-    s.add_argument("--duration", type=float, default=None, help="seconds")
+    s.add_argument("--fps", type=_positive, default=10.0)
+    s.add_argument("--duration", type=_positive, default=None, help="seconds")
     s.add_argument("--out", default=None, help="bag folder, .mp4, or image folder (with "
                    "--images)")
     s.add_argument("--images", action="store_true", help="write PNG frames to --out")
@@ -139,14 +162,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("source")
     s.add_argument("--roi", type=_roi, required=True, help="x,y,w,h of the diver's fins")
     s.add_argument("--out", default="reference_spectrum.yaml")
-    s.add_argument("--fps", type=float, default=None)
+    s.add_argument("--fps", type=_positive, default=None)
     s.add_argument("--topic", default=None)
     s.add_argument("--params", default=None)
 
     s = sub.add_parser("replay", help="publish a bag's topics with their timing and /clock")
     s.add_argument("bag")
-    s.add_argument("--rate", type=float, default=1.0)
-    s.add_argument("--start", type=float, default=0.0, help="start offset (s)")
+    s.add_argument("--rate", type=_positive, default=1.0)
+    s.add_argument("--start", type=_non_negative, default=0.0, help="start offset (s)")
     s.add_argument("--loop", action="store_true")
     s.add_argument("--no-clock", action="store_true", help="do not publish /clock")
     s.add_argument("--topics", nargs="*", default=None)
@@ -157,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("record", help="record topics to an MCAP bag until Ctrl-C")
     s.add_argument("out")
     s.add_argument("--topics", nargs="+", required=True)
-    s.add_argument("--duration", type=float, default=None)
+    s.add_argument("--duration", type=_positive, default=None)
 
     s = sub.add_parser("bench", help="benchmarks: per-stage cost, floor, peers, latency")
     s.add_argument("--json", action="store_true")
@@ -170,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, help="folder for the node logs (default out/bench)")
 
     s = sub.add_parser("soak", help="long replay through the nodes: memory, queues, drops")
-    s.add_argument("--bag-seconds", type=float, default=3600.0)
+    s.add_argument("--bag-seconds", type=_positive, default=3600.0)
     s.add_argument("--bag", default=None, help="bag to loop (default: the shipped bags/pool)")
     s.add_argument("--json", action="store_true")
 

@@ -138,6 +138,9 @@ def read_clip_truth(path) -> dict[int, GTFrame]:
     return read_ground_truth(p)
 
 
+#: the highest frame rate a clip may state (a camera's; 1e300 in an fps.txt is a typo)
+MAX_FPS = 1000.0
+
 _FPS_LINE = re.compile(r"^\s*[-*]?\s*fps\s*[:=]\s*([0-9]*\.?[0-9]+)\s*$", re.I | re.M)
 
 
@@ -146,8 +149,9 @@ def _positive(text: str, where: Path) -> float:
         v = float(text)
     except ValueError:
         raise DatasetError(f"{where}: frame rate {text!r} is not a number") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise DatasetError(f"{where}: frame rate must be positive, got {text!r}")
+    if not (0 < v <= MAX_FPS):
+        raise DatasetError(f"{where}: frame rate must be above 0 and at most {MAX_FPS:g} "
+                           f"frames/s, got {text!r}")
     return v
 
 
@@ -155,7 +159,7 @@ def clip_fps(folder: Path, video: Path | None, fallback: float | None) -> tuple[
     """(fps, where it came from) for a clip folder; see the module docstring."""
     f = folder / "fps.txt"
     if f.is_file():
-        return _positive(f.read_text().strip(), f), "fps.txt"
+        return _positive(f.read_text(errors="replace").strip(), f), "fps.txt"
     info = folder / "info.md"
     if info.is_file():
         m = _FPS_LINE.search(info.read_text(errors="replace"))

@@ -22,6 +22,9 @@ def write_synth(scene: str, seed: int, fps: float, duration, out, images: bool =
     if duration is not None and not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"--duration must be a positive number of seconds, got {duration}")
     out = Path(out)
+    if not images and out.suffix and out.suffix.lower() not in (".mp4", ".avi"):
+        raise ValueError(f"{out}: synth writes .mp4 or .avi videos, PNG frames (--images) "
+                         f"or a bag folder (a name without a suffix), not {out.suffix!r}")
     frames = render_scene(scene, seed=seed, fps=fps, duration=duration)
     if images:
         out.mkdir(parents=True, exist_ok=True)
