@@ -72,7 +72,6 @@ class ServoLoop:
         self.clock_stalls = 0
         self._last_arrival: float | None = None
         self._last_clock: float | None = None
-        self._newest: float | None = None      # the newest stamp answered
         self._fresh = 0                        # how many answered estimates had a newer one
         self._mark: tuple[int, float, float] | None = None  # (fresh, steady, clock)
         self._stalled = False   # the steady backstop dropped the estimate (until a newer one)
@@ -84,14 +83,13 @@ class ServoLoop:
     def on_estimate(self, est: Any, clock: float,
                     steady: float | None = None) -> Command | None:
         self._check_clock(clock)
+        newest = self.timeline.clock.newest
         verdict = self.timeline.accept(est.stamp, clock)
         if verdict in ("stale", "outlier"):
             return None
         if verdict == "jump":
             self.ctl.reset()
-            self._newest = None
-        if _finite(est.stamp) and (self._newest is None or est.stamp > self._newest):
-            self._newest = est.stamp
+        if self.timeline.clock.newest != newest:   # a stamp newer than any before it
             self._fresh += 1
             self._stalled = False
             if steady is not None and _finite(steady, clock):
@@ -141,7 +139,6 @@ class ServoLoop:
         self.ctl.reset()
         self.estimate = None
         self._last_arrival = None
-        self._newest = None
         self._mark = None
         return True
 

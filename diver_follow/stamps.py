@@ -156,6 +156,11 @@ class StampClock:
     def started(self) -> bool:
         return bool(self._samples)
 
+    @property
+    def newest(self) -> float | None:
+        """The newest stamp observed since the last reset (None before the first)."""
+        return self._newest
+
     def observe(self, stamp: float, arrival: float) -> None:
         """A message stamped ``stamp`` arrived at local time ``arrival`` (both s). A stamp
         no newer than one already observed is not a sample: a message sent again (or one
