@@ -138,9 +138,10 @@ def render_markdown() -> str:
     return "\n".join(out)
 
 
-def check_file(path) -> None:
-    """Validate a parameter YAML as the nodes would read it; raise ParamError naming the
-    node and key. Refused: a missing, empty or invalid file; a top-level key that names
+def check_file(path) -> dict:
+    """Validate a parameter YAML as the nodes would read it and return its document; raise
+    ParamError naming the node and key. Refused: a missing, empty or invalid file, or a
+    folder; a top-level key that names
     none of our nodes (with the nearest name); a node block without ``ros__parameters``; an
     unknown key (with the nearest name); a bad value. Node keys may carry a namespace
     (``/servo``, ``/ns/servo``, as ``ros2 param dump`` writes them) or be ``/**``; the
@@ -154,6 +155,8 @@ def check_file(path) -> None:
     from diver_follow.params import unknown_key_text, unknown_keys
 
     p = Path(path)
+    if p.is_dir():
+        raise ParamError(f"parameter file {str(p)!r} is a directory")
     if not p.is_file():
         raise ParamError(f"parameter file {str(p)!r} does not exist")
     try:
@@ -195,3 +198,4 @@ def check_file(path) -> None:
                     build_config(cls, specs, {k: v for k, v in values.items() if k in names})
                 except ParamError as exc:
                     raise ParamError(f"{n}.{exc}") from None
+    return doc

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from diver_follow.params import ParamError, build_config, flatten
+from diver_follow.params import build_config, flatten
 from diver_follow.detector import (DETECTOR_PARAMS, DetectorConfig, DirectionalDetector,
                                   load_reference)
 from diver_follow.tracking import TRACKER_PARAMS, Candidate, DiverTracker, TrackerConfig
@@ -92,22 +92,11 @@ def load_node_params(path: str | Path | None, node: str) -> dict[str, Any]:
     defaults the user did not mean."""
     if path is None:
         return {}
-    import yaml
-
     from diver_follow.config_tables import check_file
 
-    p = Path(path)
-    if p.is_dir():
-        raise ParamError(f"parameter file {str(p)!r} is a directory")
-    if not p.is_file():
-        raise ParamError(f"parameter file {str(p)!r} does not exist")
-    check_file(p)
-    try:
-        doc = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ParamError(f"parameter file {str(p)!r} is not valid YAML: {exc}") from None
+    doc = check_file(path)
     for key in (node, "/" + node, "/**"):
-        block = doc.get(key) if isinstance(doc, dict) else None
+        block = doc.get(key)
         if isinstance(block, dict) and isinstance(block.get("ros__parameters"), dict):
             return flatten(block["ros__parameters"])  # yaw: {kp: ..} -> yaw.kp
     return {}
