@@ -209,12 +209,9 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(COMMANDS[args.cmd](args) or 0)
-    except (SourceError, BagError, EvalError, ParamError) as exc:
-        print(f"diver-follow {args.cmd}: error: {exc}", file=sys.stderr)
-        return 2
-    except (OSError, ValueError) as exc:
-        # a path that cannot be read or written (a directory, no permission, /dev/null/x),
-        # a value no option check caught: one line, not a traceback
+    except (SourceError, BagError, EvalError, ParamError, OSError, ValueError) as exc:
+        # ours, a path that cannot be read or written (a folder, no permission,
+        # /dev/null/x), or a value no option check caught: one line, not a traceback
         print(f"diver-follow {args.cmd}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
