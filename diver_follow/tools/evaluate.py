@@ -48,8 +48,12 @@ def truth_frames(frames_truth) -> dict[int, GTFrame]:
     """Ground truth by frame index from the generator's ``FrameTruth`` objects (or a bag's
     ``/ground_truth``, ``bags.read_truth``), in list order: boxes (x, y, w, h) and centres
     (x, y), px."""
-    return {i: GTFrame([tuple(d.box) for d in t.divers], [tuple(d.centre) for d in t.divers])
-            for i, t in enumerate(frames_truth)}
+    return {i: _gt_frame(t) for i, t in enumerate(frames_truth)}
+
+
+def _gt_frame(truth) -> GTFrame:
+    """One frame's ``FrameTruth`` as boxes (x, y, w, h) and centres (x, y), px."""
+    return GTFrame([tuple(d.box) for d in truth.divers], [tuple(d.centre) for d in truth.divers])
 
 
 class MOTFrames(dict):
@@ -87,8 +91,7 @@ def truth_by_stamp(truth_msgs, track_rows, source="the bag") -> dict[int, GTFram
     for r in track_rows:
         t = by_us.get(int(round(float(r["stamp"]) * 1e6)))
         if t is not None:
-            out[int(r["frame"])] = GTFrame([tuple(d.box) for d in t.divers],
-                                           [tuple(d.centre) for d in t.divers])
+            out[int(r["frame"])] = _gt_frame(t)
     if track_rows and not out:
         raise EvalError(f"{source}: no /ground_truth message has the stamp of a camera frame")
     missing, unused = len(track_rows) - len(out), len(by_us) - len(out)
